@@ -1,0 +1,51 @@
+"""vntsmc_jax: a differentiable JAX simulator for (adaptive vector) nonsingular terminal
+sliding-mode control of n-order nonlinear systems.
+
+The public API is this re-export list.
+"""
+
+import jax as _jax
+
+# Reproduction and reference checks need float64 (SPEC; float32 is opt-in).
+_jax.config.update("jax_enable_x64", True)
+
+from . import paper as paper  # noqa: E402
+from . import plants as plants  # noqa: E402
+from ._controllers import Controller as Controller  # noqa: E402
+from ._controllers import ControllerState as ControllerState  # noqa: E402
+from ._controllers import LawInfo as LawInfo  # noqa: E402
+from ._controllers import avntsmc as avntsmc  # noqa: E402
+from ._controllers import ntsmc as ntsmc  # noqa: E402
+from ._controllers import sliding_surface as sliding_surface  # noqa: E402
+from ._disturbance import sampled as sampled_disturbance  # noqa: E402
+from ._disturbance import sinusoidal as sinusoidal_disturbance  # noqa: E402
+from ._gains import AVNTSMCGains as AVNTSMCGains  # noqa: E402
+from ._gains import GainsError as GainsError  # noqa: E402
+from ._gains import NTSMCGains as NTSMCGains  # noqa: E402
+from ._gains import avntsmc_gains as avntsmc_gains  # noqa: E402
+from ._gains import gains_from_dict as gains_from_dict  # noqa: E402
+from ._gains import gains_to_dict as gains_to_dict  # noqa: E402
+from ._gains import load_gains as load_gains  # noqa: E402
+from ._gains import ntsmc_gains as ntsmc_gains  # noqa: E402
+from ._gains import save_gains as save_gains  # noqa: E402
+from ._gains import validate_gains as validate_gains  # noqa: E402
+from ._integrators import euler as euler  # noqa: E402
+from ._integrators import make_integrator as make_integrator  # noqa: E402
+from ._integrators import rk4 as rk4  # noqa: E402
+from ._linalg import safe_norm as safe_norm  # noqa: E402
+from ._plant import Mechanical as Mechanical  # noqa: E402
+from ._plant import Plant as Plant  # noqa: E402
+from ._plant import PlantState as PlantState  # noqa: E402
+from ._plant import check_plant as check_plant  # noqa: E402
+from ._powers import abs_pow as abs_pow  # noqa: E402
+from ._powers import sig as sig  # noqa: E402
+from ._reference import ReferenceSample as ReferenceSample  # noqa: E402
+from ._reference import from_position as reference_from_position  # noqa: E402
+from ._reference import sinusoid as sinusoid_reference  # noqa: E402
+from ._rollout import ClosedLoop as ClosedLoop  # noqa: E402
+from ._rollout import LoopCarry as LoopCarry  # noqa: E402
+from ._rollout import StepRecord as StepRecord  # noqa: E402
+from ._rollout import Trajectory as Trajectory  # noqa: E402
+from ._rollout import simulate as simulate  # noqa: E402
+
+__version__ = "0.1.0"

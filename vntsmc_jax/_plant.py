@@ -1,0 +1,131 @@
+"""Plants in the paper's n-order form (SPEC 1).
+
+    x1' = f1(x1, x2)
+    x2' = f2(x1, x2) + G(x1, x2) (u + d)
+
+A :class:`Plant` is three pure functions of ``(params, x1, x2)`` plus the
+dimension ``n``.  The controller needs the Jacobians ``J1 = ∂f1/∂x1`` and
+``J2 = ∂f1/∂x2``; they come from ``jax.jacfwd`` unless the plant supplies a
+closed form.  True parameters (what the simulated world does) and model
+parameters (what the controller believes) are separate arguments of every
+function, so parametric uncertainty is just another ``params`` pytree.
+
+``d`` is an external disturbance entering through the input channel (a torque
+for a manipulator).
+
+Mechanical plants (``M(q) q'' + C(q, q') q' + D q' + g(q) = τ``) can attach a
+:class:`Mechanical` description.  It lets the plant integrate without forming
+``M⁻¹`` twice and lets controllers apply ``u = -M_0 w`` directly (SPEC 4).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["Mechanical", "Plant", "PlantState", "check_plant"]
+
+Array = jax.Array
+Params = Any
+
+
+class PlantState(NamedTuple):
+    """State of an n-order plant."""
+
+    x1: Array  # (n,) e.g. joint angles q
+    x2: Array  # (n,) e.g. joint rates q'
+
+
+class Mechanical(NamedTuple):
+    """Euler–Lagrange structure ``M(q) q'' + C(q, q') v + D v + g(q) = τ``.
+
+    Each function takes ``params`` first.  ``coriolis(params, q, dq)`` returns the
+    matrix ``C(q, q')`` (n, n); ``damping(params)`` returns ``D`` (n, n).
+    ``solve(M, b)`` solves ``M x = b`` (a closed form for small ``n`` is much
+    faster than a batched LAPACK call).
+    """
+
+    mass: Callable[..., Array]
+    coriolis: Callable[..., Array]
+    gravity: Callable[..., Array]
+    damping: Callable[..., Array]
+    solve: Callable[[Array, Array], Array] = jnp.linalg.solve
+
+    def bias(self, params: Params, q: Array, dq: Array, v: Array) -> Array:
+        """``C(q, q') v + D v + g(q)``: (n,)."""
+        C = self.coriolis(params, q, dq)
+        D = self.damping(params)
+        return C @ v + D @ v + self.gravity(params, q)
+
+
+class Plant(NamedTuple):
+    """An n-order plant ``x1' = f1``, ``x2' = f2 + G (u + d)`` (SPEC 1).
+
+    Attributes:
+        n: number of degrees of freedom (``x1``, ``x2``, ``u`` are (n,)).
+        f1: ``f1(params, x1, x2) -> (n,)`` kinematics.
+        f2: ``f2(params, x1, x2) -> (n,)`` drift.
+        G: ``G(params, x1, x2) -> (n, n)`` nonsingular input matrix.
+        name: a label used in reports.
+        mechanical: optional Euler–Lagrange structure (then ``f1 = x2``).
+        jacobian_fn: optional closed form ``(params, x1, x2) -> (J1, J2)``;
+            autodiff (``jax.jacfwd``) is used when it is ``None``.
+    """
+
+    n: int
+    f1: Callable[..., Array]
+    f2: Callable[..., Array]
+    G: Callable[..., Array]
+    name: str = "plant"
+    mechanical: Mechanical | None = None
+    jacobian_fn: Callable[..., tuple[Array, Array]] | None = None
+
+    def jacobians(self, params: Params, x1: Array, x2: Array, autodiff: bool = False):
+        """``(J1, J2) = (∂f1/∂x1, ∂f1/∂x2)``, each (n, n).
+
+        Uses the plant's closed form when it has one, unless ``autodiff``.
+        """
+        if self.jacobian_fn is not None and not autodiff:
+            return self.jacobian_fn(params, x1, x2)
+        return jax.jacfwd(self.f1, argnums=(1, 2))(params, x1, x2)
+
+    def x2_dot(self, params: Params, x1: Array, x2: Array, u: Array) -> Array:
+        """``x2' = f2 + G u`` (n,); ``u`` already includes any disturbance."""
+        mech = self.mechanical
+        if mech is not None:
+            M = mech.mass(params, x1)
+            return mech.solve(M, u - mech.bias(params, x1, x2, x2))
+        return self.f2(params, x1, x2) + self.G(params, x1, x2) @ u
+
+    def dynamics(self, params: Params, x: PlantState, u: Array) -> PlantState:
+        """Time derivative of the state, for an integrator."""
+        return PlantState(self.f1(params, x.x1, x.x2), self.x2_dot(params, x.x1, x.x2, u))
+
+
+def check_plant(plant: Plant, params: Params, x1, x2) -> None:
+    """Evaluate a plant once and raise a clear error on a wrong shape.
+
+    Args:
+        plant: the plant to check.
+        params: a parameter pytree for it.
+        x1, x2: a state, each (n,).
+
+    Raises:
+        ValueError: naming the function and the shape it returned.
+    """
+    n = plant.n
+    x1 = jnp.asarray(x1)
+    x2 = jnp.asarray(x2)
+    for label, arr in (("x1", x1), ("x2", x2)):
+        if arr.shape != (n,):
+            raise ValueError(f"{plant.name}: initial {label} has shape {arr.shape}, expected ({n},)")
+    expected = {"f1": (n,), "f2": (n,), "G": (n, n)}
+    for fname, shape in expected.items():
+        out = jax.eval_shape(getattr(plant, fname), params, x1, x2)
+        if out.shape != shape:
+            raise ValueError(
+                f"{plant.name}: {fname}(params, x1, x2) returned shape {out.shape}, expected {shape}"
+            )

@@ -1,0 +1,274 @@
+"""The sampled-data closed loop, run with ``lax.scan`` (SPEC 5).
+
+One sample of the loop reads as a pipeline::
+
+    reference -> measure -> control law -> saturate -> hold -> integrate -> record
+
+At ``t_k = k·Ts`` the controller measures ``x(t_k)``, evaluates the reference,
+computes ``u_k`` with its current state, the torque is saturated and held
+constant (zero-order hold) while the true plant is integrated from ``t_k`` to
+``t_k + Ts`` (RK4 by default), and the adaptive estimates step by forward Euler.
+
+A run whose state becomes non-finite or exceeds ``divergence_bound`` is frozen
+at its last good state and flagged with the time it diverged, so a batch of
+runs never fills with NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._controllers import Controller, ControllerState
+from ._gains import AVNTSMCGains, GainsError, NTSMCGains, validate_gains
+from ._integrators import make_integrator
+from ._plant import Plant, PlantState
+from ._reference import ReferenceSample
+
+__all__ = ["ClosedLoop", "LoopCarry", "StepRecord", "Trajectory", "simulate"]
+
+Array = jax.Array
+
+
+class LoopCarry(NamedTuple):
+    """What the scan carries from one sample to the next."""
+
+    x: PlantState  # true plant state at t_k
+    ctrl: ControllerState  # controller memory
+    diverged: Array  # () bool
+    divergence_time: Array  # () time the run diverged, inf if it has not
+
+
+class StepRecord(NamedTuple):
+    """Everything known at sample k (a row of :class:`Trajectory`)."""
+
+    t: Array  # () t_k
+    x1: Array  # (n,) measured x1(t_k)
+    x2: Array  # (n,) measured x2(t_k)
+    x1d: Array  # (n,) reference x1d(t_k)
+    e: Array  # (n,) tracking error
+    s: Array  # (n,) sliding variable
+    u: Array  # (n,) saturated input applied over [t_k, t_k + Ts)
+    u_raw: Array  # (n,) law output before saturation
+    b_hat: Array  # (3, n) bound coefficients used at t_k
+    bound: Array  # (n,) Γ or Γ̂_i used at t_k
+
+
+class Trajectory(NamedTuple):
+    """A recorded rollout; time-indexed fields have a leading axis N (samples)."""
+
+    t: Array  # (N,)
+    x1: Array  # (N, n)
+    x2: Array  # (N, n)
+    x1d: Array  # (N, n)
+    e: Array  # (N, n)
+    s: Array  # (N, n)
+    u: Array  # (N, n)
+    u_raw: Array  # (N, n)
+    b_hat: Array  # (N, 3, n)
+    bound: Array  # (N, n)
+    diverged: Array  # () bool
+    divergence_time: Array  # () inf if the run did not diverge
+
+
+def _is_concrete(tree) -> bool:
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
+class ClosedLoop:
+    """A configured closed loop; calling it runs one jit-compiled rollout.
+
+    Static configuration (plant, controller, reference, sampling, integrator,
+    saturation, horizon) is fixed at construction.  Gains, true and model
+    parameters, the initial state and disturbance parameters are arguments, so
+    changing them never recompiles, and :meth:`rollout` can be vmapped or
+    differentiated.
+
+    Args:
+        plant: the true plant's structure.
+        controller: from :func:`~vntsmc_jax.ntsmc` or :func:`~vntsmc_jax.avntsmc`.
+        reference: ``t -> ReferenceSample``.
+        horizon: simulated time in seconds (``num_steps = round(horizon / Ts)``), or
+        num_steps: number of samples.
+        sampling_period: ``Ts`` in seconds (default 0.5 ms, the paper's).
+        saturation: per-input limit ``|u_i| <= saturation_i`` (scalar or (n,)); ``None``: none.
+        integrator: ``"rk4"`` (default) or ``"euler"``.
+        substeps: integrator steps per sample.
+        record_every: keep every k-th sample (``num_steps`` must be a multiple of it).
+        disturbance: ``d(params, t) -> (n,)`` added to the input, or ``None``.
+        divergence_bound: a state component beyond this magnitude counts as divergence.
+        checkpoint: rematerialize each recorded block under reverse-mode autodiff
+            (bounded memory for gradients through long rollouts).
+
+    >>> import jax.numpy as jnp
+    >>> from vntsmc_jax import paper
+    >>> loop = paper.closed_loop("AVNTSMC", horizon=0.01)
+    >>> traj = loop(*paper.arguments("AVNTSMC"))
+    >>> traj.e.shape
+    (20, 2)
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        controller: Controller,
+        reference: Callable[[Array], ReferenceSample],
+        *,
+        horizon: float | None = None,
+        num_steps: int | None = None,
+        sampling_period: float = 5e-4,
+        saturation: float | tuple | None = None,
+        integrator: str = "rk4",
+        substeps: int = 1,
+        record_every: int = 1,
+        disturbance: Callable[[Any, Array], Array] | None = None,
+        divergence_bound: float = 1e6,
+        checkpoint: bool = False,
+    ):
+        if not (sampling_period > 0 and math.isfinite(sampling_period)):
+            raise ValueError(f"sampling_period must be a positive number, got {sampling_period!r}")
+        if (horizon is None) == (num_steps is None):
+            raise ValueError("give exactly one of horizon (seconds) or num_steps")
+        if horizon is not None:
+            if not (horizon > 0 and math.isfinite(horizon)):
+                raise ValueError(f"horizon must be a positive number of seconds, got {horizon!r}")
+            num_steps = int(round(horizon / sampling_period))
+        if int(num_steps) != num_steps or num_steps < 1:
+            raise ValueError(f"num_steps must be a positive integer, got {num_steps!r}")
+        if int(record_every) != record_every or record_every < 1:
+            raise ValueError(f"record_every must be a positive integer, got {record_every!r}")
+        if num_steps % record_every:
+            raise ValueError(
+                f"num_steps={num_steps} is not a multiple of record_every={record_every}"
+            )
+        n = plant.n
+        if saturation is not None:
+            sat = np.broadcast_to(np.asarray(saturation, dtype=float), (n,))
+            if sat.shape != (n,) or not np.all(sat > 0):
+                raise ValueError(f"saturation must be positive, scalar or ({n},), got {saturation!r}")
+            saturation = tuple(float(v) for v in sat)
+        self.plant = plant
+        self.controller = controller
+        self.reference = reference
+        self.num_steps = int(num_steps)
+        self.sampling_period = float(sampling_period)
+        self.saturation = saturation
+        self.record_every = int(record_every)
+        self.disturbance = disturbance
+        self.divergence_bound = float(divergence_bound)
+        self.checkpoint = bool(checkpoint)
+        self.integrator = integrator
+        self.substeps = substeps
+        # Validate integrator arguments now, not at first call.
+        make_integrator(lambda x, t: x, 1.0, integrator, substeps)
+        self._jitted = jax.jit(self.rollout)
+
+    # -- the pipeline -------------------------------------------------------------------------
+    def saturate(self, u: Array) -> Array:
+        """Per-input torque saturation (identity when ``saturation`` is ``None``)."""
+        if self.saturation is None:
+            return u
+        lim = jnp.asarray(self.saturation, dtype=u.dtype)
+        return jnp.clip(u, -lim, lim)
+
+    def init(self, gains, x0: PlantState) -> LoopCarry:
+        """The carry at ``t_0 = 0``."""
+        x0 = PlantState(*(jnp.asarray(v) for v in x0))
+        dtype = x0.x1.dtype
+        return LoopCarry(x0, self.controller.init(gains), jnp.asarray(False),
+                         jnp.asarray(jnp.inf, dtype=dtype))
+
+    def step(self, gains, true_params, model_params, disturbance_params, carry: LoopCarry, k):
+        """Advance the loop by one sample; returns ``(carry, StepRecord)``."""
+        dt = self.sampling_period
+        t = k * dt
+        ref = self.reference(t)  # reference
+        x = carry.x  # measure (full state, noise-free)
+        u_raw, ctrl, info = self.controller.step(gains, carry.ctrl, x, ref, model_params, dt)
+        u = self.saturate(u_raw)  # saturate
+        u = jnp.where(carry.diverged, jnp.zeros_like(u), u)
+
+        def field(xs, tau):  # hold u over the sample
+            total = u
+            if self.disturbance is not None:
+                total = u + self.disturbance(disturbance_params, tau)
+            return self.plant.dynamics(true_params, xs, total)
+
+        advance = make_integrator(field, dt, self.integrator, self.substeps)
+        x_next = advance(x, t)  # integrate
+        leaves = jnp.concatenate([x_next.x1, x_next.x2])
+        bad = ~jnp.all(jnp.isfinite(leaves)) | (jnp.max(jnp.abs(leaves)) > self.divergence_bound)
+        bad = bad | ~jnp.all(jnp.isfinite(u))
+        newly = bad & ~carry.diverged
+        diverged = carry.diverged | bad
+        keep = lambda old, new: jnp.where(diverged, old, new)  # noqa: E731
+        x_next = jax.tree_util.tree_map(keep, x, x_next)
+        ctrl = jax.tree_util.tree_map(keep, carry.ctrl, ctrl)
+        t_div = jnp.where(newly, t + dt, carry.divergence_time)
+        rec = StepRecord(t, x.x1, x.x2, ref.x1d, info.e, info.s, u, u_raw, carry.ctrl.b_hat,
+                         info.bound)  # record
+        return LoopCarry(x_next, ctrl, diverged, t_div), rec
+
+    def rollout(self, gains, true_params, model_params, x0, disturbance_params=None) -> Trajectory:
+        """The pure (unjitted, unvalidated) rollout; vmap or differentiate this."""
+        carry = self.init(gains, x0)
+        step = lambda c, k: self.step(gains, true_params, model_params, disturbance_params, c, k)  # noqa: E731
+        m = self.record_every
+
+        def block(c, j):
+            c, rec = step(c, j * m)
+            if m > 1:
+                c = jax.lax.fori_loop(1, m, lambda i, cc: step(cc, j * m + i)[0], c)
+            return c, rec
+
+        if self.checkpoint:
+            block = jax.checkpoint(block)
+        blocks = jnp.arange(self.num_steps // m)
+        carry, recs = jax.lax.scan(block, carry, blocks)
+        return Trajectory(*recs, carry.diverged, carry.divergence_time)
+
+    # -- the public call ----------------------------------------------------------------------
+    def check_inputs(self, gains, x0) -> None:
+        """Raise a clear error for gains or an initial state that cannot run."""
+        want = {"ntsmc": NTSMCGains, "avntsmc": AVNTSMCGains}[self.controller.kind]
+        if not isinstance(gains, want):
+            raise GainsError(
+                f"controller {self.controller.name!r} needs {want.__name__}, got {type(gains).__name__}"
+            )
+        validate_gains(gains, self.plant.n)
+        if not (isinstance(x0, tuple) and len(x0) == 2):
+            raise ValueError("x0 must be a pair (x1, x2)")
+        for label, v in zip(("x1", "x2"), x0, strict=True):
+            if not _is_concrete(v):
+                continue
+            a = np.asarray(v)
+            if a.shape != (self.plant.n,):
+                raise ValueError(f"initial {label} has shape {a.shape}, expected ({self.plant.n},)")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"initial {label} is not finite: {a.tolist()}")
+
+    def __call__(self, gains, true_params, model_params, x0, disturbance_params=None) -> Trajectory:
+        """Validate the inputs and run the jit-compiled rollout."""
+        self.check_inputs(gains, x0)
+        return self._jitted(gains, true_params, model_params, PlantState(*x0), disturbance_params)
+
+    @property
+    def compiled_count(self) -> int:
+        """Number of compiled specializations of this loop (for no-recompile checks)."""
+        return self._jitted._cache_size()
+
+
+def simulate(plant, controller, reference, gains, true_params, model_params, x0, **config):
+    """One-shot convenience: build a :class:`ClosedLoop` and run it.
+
+    ``config`` are the keyword arguments of :class:`ClosedLoop` plus
+    ``disturbance_params``.
+    """
+    dparams = config.pop("disturbance_params", None)
+    loop = ClosedLoop(plant, controller, reference, **config)
+    return loop(gains, true_params, model_params, x0, dparams)

@@ -1,0 +1,148 @@
+"""The paper's 2-DOF manipulator, equation (48) (SPEC 6).
+
+    M(q) q'' + C(q, q') q' + D q' + g(q) = τ
+
+    M = [[k1 + 2 k2 cos q2,  k3 + k2 cos q2],
+         [k3 + k2 cos q2,    k3           ]]
+    g = [k4 sin q1 + k5 sin(q1 + q2),  k5 sin(q1 + q2)]
+
+Two Coriolis matrices are offered.  ``"paper"`` (the default) is (48) as
+printed, ``C = [[-h q2', -h q2'], [h q1', 0]]`` with ``h = k2 sin q2``; its
+``C q'`` lacks one ``-h q1' q2'`` term, so ``M' - 2C`` is not skew-symmetric
+and the unforced arm does not conserve energy.  ``"christoffel"`` is
+``C = [[-h q2', -h (q1' + q2')], [h q1', 0]]``, the physically consistent form.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .._plant import Mechanical, Plant
+
+__all__ = ["ArmParams", "PAPER_MODEL_PARAMS", "PAPER_TRUE_PARAMS", "arm_energy", "two_link_arm"]
+
+Array = jax.Array
+
+CORIOLIS_FORMS = ("paper", "christoffel")
+
+
+class ArmParams(NamedTuple):
+    """Lumped parameters of the arm (SI units), each a scalar.
+
+    ``damping`` is the viscous damping ``D = diag(damping)`` (2,), zero in the paper.
+    """
+
+    k1: Array
+    k2: Array
+    k3: Array
+    k4: Array
+    k5: Array
+    damping: Array = jnp.zeros(2)
+
+
+def _params(k1, k2, k3, k4, k5) -> ArmParams:
+    f = lambda v: jnp.asarray(v, dtype=float)  # noqa: E731
+    return ArmParams(f(k1), f(k2), f(k3), f(k4), f(k5), jnp.zeros(2))
+
+
+#: The simulated arm of the paper (section 4).
+PAPER_TRUE_PARAMS = _params(8.77, 0.51, 0.76, 74.48, 6.174)
+#: What the controller believes: k4 = 97 instead of 74.48 (section 4).
+PAPER_MODEL_PARAMS = _params(8.77, 0.51, 0.76, 97.0, 6.174)
+
+
+def mass_matrix(params: ArmParams, q: Array) -> Array:
+    """``M(q)`` (2, 2), symmetric positive definite for the paper's k."""
+    c2 = jnp.cos(q[1])
+    m11 = params.k1 + 2.0 * params.k2 * c2
+    m12 = params.k3 + params.k2 * c2
+    return jnp.stack([jnp.stack([m11, m12]), jnp.stack([m12, params.k3 + 0.0 * c2])])
+
+
+def gravity(params: ArmParams, q: Array) -> Array:
+    """``g(q)`` (2,)."""
+    s12 = jnp.sin(q[0] + q[1])
+    return jnp.stack([params.k4 * jnp.sin(q[0]) + params.k5 * s12, params.k5 * s12])
+
+
+def _coriolis_fn(form: str):
+    if form not in CORIOLIS_FORMS:
+        raise ValueError(f"coriolis must be one of {CORIOLIS_FORMS}, got {form!r}")
+
+    def coriolis(params: ArmParams, q: Array, dq: Array) -> Array:
+        h = params.k2 * jnp.sin(q[1])
+        c12 = -h * dq[1] if form == "paper" else -h * (dq[0] + dq[1])
+        return jnp.stack([jnp.stack([-h * dq[1], c12]), jnp.stack([h * dq[0], 0.0 * h])])
+
+    return coriolis
+
+
+def damping(params: ArmParams) -> Array:
+    """``D`` (2, 2)."""
+    return jnp.diag(params.damping)
+
+
+def solve2(M: Array, b: Array) -> Array:
+    """Solve ``M x = b`` for a 2×2 ``M`` by Cramer's rule (exact closed form)."""
+    det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+    x0 = (M[1, 1] * b[0] - M[0, 1] * b[1]) / det
+    x1 = (M[0, 0] * b[1] - M[1, 0] * b[0]) / det
+    return jnp.stack([x0, x1])
+
+
+def two_link_arm(coriolis: str = "paper") -> Plant:
+    """The paper's 2-DOF manipulator (48) as an n-order :class:`Plant`.
+
+    ``x1 = q``, ``x2 = q'``, ``f1 = x2`` (so ``J1 = 0``, ``J2 = I``),
+    ``f2 = -M⁻¹(C q' + D q' + g)``, ``G = M⁻¹``.
+
+    Args:
+        coriolis: ``"paper"`` (the matrix printed in (48), default) or
+            ``"christoffel"`` (energy-consistent form), used by the true plant and
+            the controller's model alike.
+
+    Returns:
+        A :class:`Plant` with a :class:`Mechanical` structure; params are :class:`ArmParams`.
+
+    >>> arm = two_link_arm()
+    >>> arm.n
+    2
+    """
+    cor = _coriolis_fn(coriolis)
+    mech = Mechanical(mass=mass_matrix, coriolis=cor, gravity=gravity, damping=damping, solve=solve2)
+
+    def f1(params, x1, x2):
+        del params, x1
+        return x2
+
+    def f2(params, x1, x2):
+        M = mass_matrix(params, x1)
+        return -jnp.linalg.solve(M, mech.bias(params, x1, x2, x2))
+
+    def G(params, x1, x2):
+        del x2
+        return jnp.linalg.inv(mass_matrix(params, x1))
+
+    def jacobian_fn(params, x1, x2):
+        del params, x2
+        eye = jnp.eye(2, dtype=x1.dtype)
+        return jnp.zeros_like(eye), eye
+
+    return Plant(
+        n=2,
+        f1=f1,
+        f2=f2,
+        G=G,
+        name=f"two_link_arm[{coriolis}]",
+        mechanical=mech,
+        jacobian_fn=jacobian_fn,
+    )
+
+
+def arm_energy(params: ArmParams, q: Array, dq: Array) -> Array:
+    """Total energy ``½ q'ᵀ M q' - k4 cos q1 - k5 cos(q1 + q2)`` (SPEC 8)."""
+    M = mass_matrix(params, q)
+    return 0.5 * dq @ M @ dq - params.k4 * jnp.cos(q[0]) - params.k5 * jnp.cos(q[0] + q[1])
