@@ -11,6 +11,7 @@ _jax.config.update("jax_enable_x64", True)
 
 from . import paper as paper  # noqa: E402
 from . import plants as plants  # noqa: E402
+from . import scenarios as scenarios  # noqa: E402
 from ._controllers import Controller as Controller  # noqa: E402
 from ._controllers import ControllerState as ControllerState  # noqa: E402
 from ._controllers import LawInfo as LawInfo  # noqa: E402
@@ -47,5 +48,7 @@ from ._rollout import LoopCarry as LoopCarry  # noqa: E402
 from ._rollout import StepRecord as StepRecord  # noqa: E402
 from ._rollout import Trajectory as Trajectory  # noqa: E402
 from ._rollout import simulate as simulate  # noqa: E402
+from .scenarios import Scenario as Scenario  # noqa: E402
+from .scenarios import get_scenario as get_scenario  # noqa: E402
 
 __version__ = "0.1.0"

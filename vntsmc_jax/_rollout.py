@@ -104,6 +104,9 @@ class ClosedLoop:
         divergence_bound: a state component beyond this magnitude counts as divergence.
         checkpoint: rematerialize each recorded block under reverse-mode autodiff
             (bounded memory for gradients through long rollouts).
+        saturation_gradient: ``"exact"`` (default: zero gradient while saturated) or
+            ``"straight_through"`` (gradient as if unsaturated; forward values unchanged),
+            a surrogate for gradient-based tuning.
 
     >>> import jax.numpy as jnp
     >>> from vntsmc_jax import paper
@@ -129,6 +132,7 @@ class ClosedLoop:
         disturbance: Callable[[Any, Array], Array] | None = None,
         divergence_bound: float = 1e6,
         checkpoint: bool = False,
+        saturation_gradient: str = "exact",
     ):
         if not (sampling_period > 0 and math.isfinite(sampling_period)):
             raise ValueError(f"sampling_period must be a positive number, got {sampling_period!r}")
@@ -162,6 +166,12 @@ class ClosedLoop:
         self.disturbance = disturbance
         self.divergence_bound = float(divergence_bound)
         self.checkpoint = bool(checkpoint)
+        if saturation_gradient not in ("exact", "straight_through"):
+            raise ValueError(
+                "saturation_gradient must be 'exact' or 'straight_through', "
+                f"got {saturation_gradient!r}"
+            )
+        self.saturation_gradient = saturation_gradient
         self.integrator = integrator
         self.substeps = substeps
         # Validate integrator arguments now, not at first call.
@@ -174,7 +184,10 @@ class ClosedLoop:
         if self.saturation is None:
             return u
         lim = jnp.asarray(self.saturation, dtype=u.dtype)
-        return jnp.clip(u, -lim, lim)
+        clipped = jnp.clip(u, -lim, lim)
+        if self.saturation_gradient == "straight_through":
+            return u + jax.lax.stop_gradient(clipped - u)
+        return clipped
 
     def init(self, gains, x0: PlantState) -> LoopCarry:
         """The carry at ``t_0 = 0``."""

@@ -18,6 +18,7 @@ from .plants.arm2dof import PAPER_MODEL_PARAMS, PAPER_TRUE_PARAMS, two_link_arm
 
 __all__ = [
     "CONTROLLERS",
+    "SCENARIO",
     "GAINS",
     "MODEL_PARAMS",
     "SAMPLING_PERIOD",
@@ -87,3 +88,26 @@ def arguments(name_or_gains="AVNTSMC"):
     """``(gains, true_params, model_params, x0)`` of the paper's study."""
     gains = GAINS[name_or_gains] if isinstance(name_or_gains, str) else name_or_gains
     return gains, TRUE_PARAMS, MODEL_PARAMS, X0
+
+
+def _scenario():
+    from .scenarios import Scenario
+
+    return Scenario(
+        name="arm",
+        plant=two_link_arm(),
+        true_params=TRUE_PARAMS,
+        model_params=MODEL_PARAMS,
+        x0=X0,
+        reference=reference,
+        saturation=SATURATION,
+        sampling_period=SAMPLING_PERIOD,
+        horizon=6.0,
+        gains=dict(GAINS),
+        default_controller="AVNTSMC",
+        description="the paper's 2-DOF manipulator (48), k4 model error, ±80 N·m, Ts = 0.5 ms",
+    )
+
+
+#: The paper's study as a :class:`~vntsmc_jax.scenarios.Scenario`.
+SCENARIO = _scenario()
