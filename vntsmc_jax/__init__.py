@@ -12,6 +12,11 @@ _jax.config.update("jax_enable_x64", True)
 from . import paper as paper  # noqa: E402
 from . import plants as plants  # noqa: E402
 from . import scenarios as scenarios  # noqa: E402
+from . import uncertainty as uncertainty  # noqa: E402
+from ._batch import batch_metrics as batch_metrics  # noqa: E402
+from ._batch import batch_trajectories as batch_trajectories  # noqa: E402
+from ._batch import run_metrics as run_metrics  # noqa: E402
+from ._batch import study_loop as study_loop  # noqa: E402
 from ._controllers import Controller as Controller  # noqa: E402
 from ._controllers import ControllerState as ControllerState  # noqa: E402
 from ._controllers import LawInfo as LawInfo  # noqa: E402
@@ -34,6 +39,8 @@ from ._integrators import euler as euler  # noqa: E402
 from ._integrators import make_integrator as make_integrator  # noqa: E402
 from ._integrators import rk4 as rk4  # noqa: E402
 from ._linalg import safe_norm as safe_norm  # noqa: E402
+from ._metrics import Metrics as Metrics  # noqa: E402
+from ._metrics import MetricsConfig as MetricsConfig  # noqa: E402
 from ._plant import Mechanical as Mechanical  # noqa: E402
 from ._plant import Plant as Plant  # noqa: E402
 from ._plant import PlantState as PlantState  # noqa: E402
@@ -50,5 +57,10 @@ from ._rollout import Trajectory as Trajectory  # noqa: E402
 from ._rollout import simulate as simulate  # noqa: E402
 from .scenarios import Scenario as Scenario  # noqa: E402
 from .scenarios import get_scenario as get_scenario  # noqa: E402
+from .uncertainty import Realizations as Realizations  # noqa: E402
+from .uncertainty import Uncertainty as Uncertainty  # noqa: E402
+from .uncertainty import default_uncertainty as default_uncertainty  # noqa: E402
+from .uncertainty import load_uncertainty as load_uncertainty  # noqa: E402
+from .uncertainty import sample_realizations as sample_realizations  # noqa: E402
 
 __version__ = "0.1.0"

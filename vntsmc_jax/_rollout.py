@@ -107,6 +107,9 @@ class ClosedLoop:
         saturation_gradient: ``"exact"`` (default: zero gradient while saturated) or
             ``"straight_through"`` (gradient as if unsaturated; forward values unchanged),
             a surrogate for gradient-based tuning.
+        measurement: ``measure(params, x, k) -> PlantState``, what the controller sees of
+            the true state ``x`` at sample ``k`` (e.g. sensor noise); ``None``: the exact
+            state.  Its ``params`` are the ``measurement_params`` argument of a rollout.
 
     >>> import jax.numpy as jnp
     >>> from vntsmc_jax import paper
@@ -133,6 +136,7 @@ class ClosedLoop:
         divergence_bound: float = 1e6,
         checkpoint: bool = False,
         saturation_gradient: str = "exact",
+        measurement: Callable[[Any, PlantState, Array], PlantState] | None = None,
     ):
         if not (sampling_period > 0 and math.isfinite(sampling_period)):
             raise ValueError(f"sampling_period must be a positive number, got {sampling_period!r}")
@@ -172,6 +176,7 @@ class ClosedLoop:
                 f"got {saturation_gradient!r}"
             )
         self.saturation_gradient = saturation_gradient
+        self.measurement = measurement
         self.integrator = integrator
         self.substeps = substeps
         # Validate integrator arguments now, not at first call.
@@ -196,13 +201,15 @@ class ClosedLoop:
         return LoopCarry(x0, self.controller.init(gains), jnp.asarray(False),
                          jnp.asarray(jnp.inf, dtype=dtype))
 
-    def step(self, gains, true_params, model_params, disturbance_params, carry: LoopCarry, k):
+    def step(self, gains, true_params, model_params, disturbance_params, carry: LoopCarry, k,
+             measurement_params=None):
         """Advance the loop by one sample; returns ``(carry, StepRecord)``."""
         dt = self.sampling_period
         t = k * dt
         ref = self.reference(t)  # reference
-        x = carry.x  # measure (full state, noise-free)
-        u_raw, ctrl, info = self.controller.step(gains, carry.ctrl, x, ref, model_params, dt)
+        x = carry.x  # true state at t_k
+        y = x if self.measurement is None else self.measurement(measurement_params, x, k)  # measure
+        u_raw, ctrl, info = self.controller.step(gains, carry.ctrl, y, ref, model_params, dt)
         u = self.saturate(u_raw)  # saturate
         u = jnp.where(carry.diverged, jnp.zeros_like(u), u)
 
@@ -223,14 +230,19 @@ class ClosedLoop:
         x_next = jax.tree_util.tree_map(keep, x, x_next)
         ctrl = jax.tree_util.tree_map(keep, carry.ctrl, ctrl)
         t_div = jnp.where(newly, t + dt, carry.divergence_time)
-        rec = StepRecord(t, x.x1, x.x2, ref.x1d, info.e, info.s, u, u_raw, carry.ctrl.b_hat,
+        rec = StepRecord(t, y.x1, y.x2, ref.x1d, info.e, info.s, u, u_raw, carry.ctrl.b_hat,
                          info.bound)  # record
         return LoopCarry(x_next, ctrl, diverged, t_div), rec
 
-    def rollout(self, gains, true_params, model_params, x0, disturbance_params=None) -> Trajectory:
+    def rollout(self, gains, true_params, model_params, x0, disturbance_params=None,
+                measurement_params=None) -> Trajectory:
         """The pure (unjitted, unvalidated) rollout; vmap or differentiate this."""
         carry = self.init(gains, x0)
-        step = lambda c, k: self.step(gains, true_params, model_params, disturbance_params, c, k)  # noqa: E731
+
+        def step(c, k):
+            return self.step(gains, true_params, model_params, disturbance_params, c, k,
+                             measurement_params)
+
         m = self.record_every
 
         def block(c, j):
@@ -265,10 +277,12 @@ class ClosedLoop:
             if not np.all(np.isfinite(a)):
                 raise ValueError(f"initial {label} is not finite: {a.tolist()}")
 
-    def __call__(self, gains, true_params, model_params, x0, disturbance_params=None) -> Trajectory:
+    def __call__(self, gains, true_params, model_params, x0, disturbance_params=None,
+                 measurement_params=None) -> Trajectory:
         """Validate the inputs and run the jit-compiled rollout."""
         self.check_inputs(gains, x0)
-        return self._jitted(gains, true_params, model_params, PlantState(*x0), disturbance_params)
+        return self._jitted(gains, true_params, model_params, PlantState(*x0), disturbance_params,
+                            measurement_params)
 
     @property
     def compiled_count(self) -> int:
