@@ -15,3 +15,24 @@ from .arm2dof import (
 from .arm2dof import (
     two_link_arm as two_link_arm,
 )
+from .spacecraft import (
+    SpacecraftParams as SpacecraftParams,
+)
+from .spacecraft import (
+    spacecraft as spacecraft,
+)
+from .spacecraft import (
+    spacecraft_params as spacecraft_params,
+)
+from .spacecraft import (
+    spacecraft_scenario as spacecraft_scenario,
+)
+
+
+def _register():
+    from ..scenarios import register_scenario
+
+    register_scenario("spacecraft", spacecraft_scenario)
+
+
+_register()
