@@ -12,7 +12,7 @@ from vntsmc_jax.plants.spacecraft import (
     inertia_matrix,
     mrp_jacobians,
     mrp_kinematics,
-    spacecraft,
+    rigid_spacecraft,
     spacecraft_params,
 )
 
@@ -44,7 +44,7 @@ def test_mrp_rate_equals_the_quaternion_route(sigma):
     dq0 = -0.5 * qv @ omega
     dqv = 0.5 * (q0 * omega + np.cross(qv, omega))
     dsigma = dqv / (1 + q0) - qv * dq0 / (1 + q0) ** 2
-    got = spacecraft().f1(TRUE_PARAMS, jnp.asarray(sigma), jnp.asarray(omega))
+    got = rigid_spacecraft().f1(TRUE_PARAMS, jnp.asarray(sigma), jnp.asarray(omega))
     np.testing.assert_allclose(np.asarray(got), dsigma, rtol=1e-13, atol=1e-15)
 
 
@@ -60,7 +60,7 @@ def test_constant_rate_rotation_has_the_closed_form_mrp():
 
 @pytest.mark.parametrize("sigma", SIGMAS[1:4])
 def test_jacobians_autodiff_and_closed_form_match_finite_differences(sigma):
-    plant = spacecraft()
+    plant = rigid_spacecraft()
     sigma = jnp.asarray(sigma)
     omega = jnp.asarray(RNG.normal(size=3))
     f1 = lambda a, b: np.asarray(plant.f1(TRUE_PARAMS, jnp.asarray(a), jnp.asarray(b)))  # noqa: E731
@@ -79,7 +79,7 @@ def test_jacobians_autodiff_and_closed_form_match_finite_differences(sigma):
 
 
 def test_euler_equations_match_numpy():
-    plant = spacecraft()
+    plant = rigid_spacecraft()
     sigma, omega, u = (RNG.normal(size=3) * 0.3 for _ in range(3))
     J = np.asarray(inertia_matrix(TRUE_PARAMS))
     np.testing.assert_allclose(J, J.T)
@@ -91,7 +91,7 @@ def test_euler_equations_match_numpy():
 
 
 def test_torque_free_motion_conserves_energy_and_momentum_magnitude():
-    plant = spacecraft()
+    plant = rigid_spacecraft()
     params = TRUE_PARAMS._replace(bias_torque=jnp.zeros(3))  # products of inertia kept
     J = inertia_matrix(params)
     x = PlantState(jnp.asarray([0.1, -0.2, 0.05]), jnp.asarray([0.3, 0.1, -0.4]))

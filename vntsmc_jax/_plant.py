@@ -20,11 +20,13 @@ Mechanical plants (``M(q) q'' + C(q, q') q' + D q' + g(q) = τ``) can attach a
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 __all__ = ["Mechanical", "Plant", "PlantState", "check_plant"]
 
@@ -105,27 +107,86 @@ class Plant(NamedTuple):
         return PlantState(self.f1(params, x.x1, x.x2), self.x2_dot(params, x.x1, x.x2, u))
 
 
-def check_plant(plant: Plant, params: Params, x1, x2) -> None:
-    """Evaluate a plant once and raise a clear error on a wrong shape.
+def _is_concrete(tree) -> bool:
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
+@functools.lru_cache(maxsize=32)
+def _evaluator(plant: Plant):
+    """One jit-compiled evaluation of ``f1, f2, G, J2`` (eager dispatch of small ops is slow)."""
+
+    def evaluate(params, x1, x2):
+        out = {k: getattr(plant, k)(params, x1, x2) for k in ("f1", "f2", "G")}
+        return dict(out, J2=plant.jacobians(params, x1, x2)[1])
+
+    return jax.jit(evaluate)
+
+
+def check_plant(plant: Plant, params: Params, x1, x2, *, rcond: float = 1e-10) -> None:
+    """Evaluate a plant once at a state and raise a clear error if it cannot be controlled.
+
+    Checks, in order: the state shapes; the shapes ``f1 -> (n,)``, ``f2 -> (n,)``,
+    ``G -> (n, n)`` and, for a closed-form ``jacobian_fn``, ``(J1, J2) -> ((n, n), (n, n))``;
+    then, for concrete (non-traced) inputs, that the values are finite and that
+    ``∂f1/∂x2 · G`` is nonsingular (laws (12) and (30) solve ``(J2 G_0) u = -w``):
+    its smallest singular value must exceed ``rcond`` times its largest.
 
     Args:
         plant: the plant to check.
-        params: a parameter pytree for it.
+        params: a parameter pytree for it (the model ``G_0`` when checking a controller).
         x1, x2: a state, each (n,).
+        rcond: relative singular-value threshold for ``∂f1/∂x2 · G``.
 
     Raises:
-        ValueError: naming the function and the shape it returned.
+        ValueError: naming the function and the shape (or value) it returned.
+
+    >>> import jax.numpy as jnp
+    >>> from vntsmc_jax.plants import PAPER_MODEL_PARAMS, two_link_arm
+    >>> check_plant(two_link_arm(), PAPER_MODEL_PARAMS, jnp.zeros(2), jnp.zeros(2))
     """
     n = plant.n
     x1 = jnp.asarray(x1)
     x2 = jnp.asarray(x2)
     for label, arr in (("x1", x1), ("x2", x2)):
         if arr.shape != (n,):
-            raise ValueError(f"{plant.name}: initial {label} has shape {arr.shape}, expected ({n},)")
+            raise ValueError(
+                f"{plant.name}: initial {label} has shape {arr.shape}, expected ({n},)"
+            )
     expected = {"f1": (n,), "f2": (n,), "G": (n, n)}
     for fname, shape in expected.items():
-        out = jax.eval_shape(getattr(plant, fname), params, x1, x2)
-        if out.shape != shape:
+        try:
+            out = jax.eval_shape(getattr(plant, fname), params, x1, x2)
+        except Exception as exc:  # a user function that cannot even be traced
+            raise ValueError(f"{plant.name}: {fname}(params, x1, x2) failed: {exc}") from exc
+        if getattr(out, "shape", None) != shape:
+            got = getattr(out, "shape", type(out).__name__)
             raise ValueError(
-                f"{plant.name}: {fname}(params, x1, x2) returned shape {out.shape}, expected {shape}"
+                f"{plant.name}: {fname}(params, x1, x2) returned shape {got}, expected {shape}"
             )
+    if plant.jacobian_fn is not None:
+        out = jax.eval_shape(plant.jacobian_fn, params, x1, x2)
+        shapes = tuple(getattr(o, "shape", None) for o in out) if isinstance(out, tuple) else out
+        if shapes != ((n, n), (n, n)):
+            raise ValueError(
+                f"{plant.name}: jacobian_fn(params, x1, x2) returned shapes {shapes}, "
+                f"expected ((J1 {(n, n)}, J2 {(n, n)}))"
+            )
+    if not _is_concrete((params, x1, x2)):
+        return
+    try:
+        evaluate = _evaluator(plant)
+    except TypeError:  # an unhashable plant: compile without caching
+        evaluate = _evaluator.__wrapped__(plant)
+    values = {k: np.asarray(v) for k, v in evaluate(params, x1, x2).items()}
+    for fname in expected:
+        if not np.all(np.isfinite(values[fname])):
+            raise ValueError(f"{plant.name}: {fname}(params, x1, x2) is not finite at the state "
+                             f"x1={np.asarray(x1).tolist()}, x2={np.asarray(x2).tolist()}")
+    M = values["J2"] @ values["G"]
+    sv = np.linalg.svd(M, compute_uv=False) if np.all(np.isfinite(M)) else None
+    if sv is None or not sv[-1] > rcond * sv[0]:
+        detail = "not finite" if sv is None else f"singular values {sv.tolist()}"
+        raise ValueError(
+            f"{plant.name}: ∂f1/∂x2 · G ({n}x{n}) is singular at the initial state ({detail}); "
+            "the control laws solve (∂f1/∂x2 · G_0) u = -w, so u is undefined there"
+        )

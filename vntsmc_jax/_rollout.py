@@ -27,7 +27,7 @@ import numpy as np
 from ._controllers import Controller, ControllerState
 from ._gains import AVNTSMCGains, GainsError, NTSMCGains, validate_gains
 from ._integrators import make_integrator
-from ._plant import Plant, PlantState
+from ._plant import Plant, PlantState, check_plant
 from ._reference import ReferenceSample
 
 __all__ = ["ClosedLoop", "LoopCarry", "StepRecord", "Trajectory", "simulate"]
@@ -258,7 +258,7 @@ class ClosedLoop:
         return Trajectory(*recs, carry.diverged, carry.divergence_time)
 
     # -- the public call ----------------------------------------------------------------------
-    def check_inputs(self, gains, x0) -> None:
+    def check_inputs(self, gains, x0, model_params=None) -> None:
         """Raise a clear error for gains or an initial state that cannot run."""
         want = {"ntsmc": NTSMCGains, "avntsmc": AVNTSMCGains}[self.controller.kind]
         if not isinstance(gains, want):
@@ -276,11 +276,13 @@ class ClosedLoop:
                 raise ValueError(f"initial {label} has shape {a.shape}, expected ({self.plant.n},)")
             if not np.all(np.isfinite(a)):
                 raise ValueError(f"initial {label} is not finite: {a.tolist()}")
+        if model_params is not None:  # shapes of f1, f2, G; ∂f1/∂x2 · G_0 nonsingular at x0
+            check_plant(self.plant, model_params, *x0)
 
     def __call__(self, gains, true_params, model_params, x0, disturbance_params=None,
                  measurement_params=None) -> Trajectory:
         """Validate the inputs and run the jit-compiled rollout."""
-        self.check_inputs(gains, x0)
+        self.check_inputs(gains, x0, model_params)
         return self._jitted(gains, true_params, model_params, PlantState(*x0), disturbance_params,
                             measurement_params)
 

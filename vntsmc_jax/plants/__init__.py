@@ -19,7 +19,7 @@ from .spacecraft import (
     SpacecraftParams as SpacecraftParams,
 )
 from .spacecraft import (
-    spacecraft as spacecraft,
+    rigid_spacecraft as rigid_spacecraft,
 )
 from .spacecraft import (
     spacecraft_params as spacecraft_params,

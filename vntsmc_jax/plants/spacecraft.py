@@ -18,7 +18,7 @@ controller does.  ``BᵀB = ((1 + σᵀσ)/4)² I``, so ``J2 G_0 = B(σ) J_0⁻�
 never singular.
 
 >>> import jax.numpy as jnp
->>> plant = spacecraft()
+>>> plant = rigid_spacecraft()
 >>> plant.f1(TRUE_PARAMS, jnp.zeros(3), jnp.asarray([4.0, 0.0, 0.0])).tolist()
 [1.0, 0.0, 0.0]
 """
@@ -48,7 +48,7 @@ __all__ = [
     "mrp_kinematics",
     "reference",
     "skew",
-    "spacecraft",
+    "rigid_spacecraft",
     "spacecraft_params",
     "spacecraft_scenario",
 ]
@@ -148,14 +148,14 @@ def mrp_jacobians(params: SpacecraftParams, sigma: Array, omega: Array) -> tuple
     return J1, mrp_kinematics(sigma)
 
 
-def spacecraft() -> Plant:
+def rigid_spacecraft() -> Plant:
     """The rigid spacecraft in MRP as an n-order :class:`Plant` (n = 3).
 
     ``f1 = B(σ) ω``, ``f2 = J⁻¹(-ω × Jω + τ_b)``, ``G = J⁻¹``; params are
     :class:`SpacecraftParams`.  ``jacobian_fn`` is the closed form
     :func:`mrp_jacobians`; ``structure="general"`` controllers use autodiff instead.
 
-    >>> spacecraft().n
+    >>> rigid_spacecraft().n
     3
     """
 
@@ -242,7 +242,7 @@ def initial_state():
 def spacecraft_scenario():
     """The ``"spacecraft"`` :class:`~vntsmc_jax.scenarios.Scenario`.
 
-    Plant :func:`spacecraft` with :data:`TRUE_PARAMS` (inertia 25, 10, 2.5 kg·m²,
+    Plant :func:`rigid_spacecraft` with :data:`TRUE_PARAMS` (inertia 25, 10, 2.5 kg·m²,
     products of inertia, a constant disturbance torque) controlled with
     :data:`MODEL_PARAMS` (principal moments off by -15 %, +10 %, +20 %);
     reference :func:`reference`; initial state :func:`initial_state`; torque
@@ -256,7 +256,7 @@ def spacecraft_scenario():
 
     return Scenario(
         name="spacecraft",
-        plant=spacecraft(),
+        plant=rigid_spacecraft(),
         true_params=TRUE_PARAMS,
         model_params=MODEL_PARAMS,
         x0=initial_state(),
