@@ -26,12 +26,11 @@ def plot_run(run: dict, title: str, path) -> Path:
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True, constrained_layout=True)
     for i in range(e.shape[1]):
         ax1.plot(t, e[:, i], color=_JOINT_COLORS[i % 2], lw=1.0, label=f"e{i + 1}")
-        ax2.plot(t, u[:, i], color=_JOINT_COLORS[i % 2], lw=0.6, label=f"τ{i + 1}")
+        ax2.plot(t, u[:, i], color=_JOINT_COLORS[i % 2], lw=0.6, alpha=0.8, label=f"τ{i + 1}")
     ax1.axhline(0, color="k", lw=0.5)
     ax1.set_ylabel("tracking error (rad)")
-    lim = max(0.6, float(np.max(np.abs(e[: min(len(t), 3000)]))) * 1.1)
-    if np.max(np.abs(e)) > 3 * lim:
-        ax1.set_ylim(-lim, lim)
+    if np.max(np.abs(e)) > 2.0:
+        ax1.set_ylim(-1.0, 1.0)
         ax1.text(0.99, 0.03, f"clipped view; max |e| = {np.max(np.abs(e)):.3g} rad",
                  transform=ax1.transAxes, ha="right", va="bottom", fontsize=8)
     ax1.legend(loc="upper right")

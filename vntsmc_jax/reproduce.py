@@ -73,9 +73,12 @@ def controller_metrics(t, e, tau, saturation=paper.SATURATION, diverged=False,
     over = float(max(0.0, np.max(-sign0 * e[early, 0])))
     lost = np.nonzero(np.max(np.abs(e), axis=1) > LOST_TRACKING)[0]
     sat = np.isclose(np.abs(tau), saturation, rtol=0, atol=1e-9) | (np.abs(tau) > saturation)
+    has_late = bool(np.any(late))
     return {
-        "rms_error_after_1_5s": np.sqrt(np.mean(e[late] ** 2, axis=0)).tolist(),
-        "max_error_after_1_5s": np.max(np.abs(e[late]), axis=0).tolist(),
+        "rms_error_after_1_5s": np.sqrt(np.mean(e[late] ** 2, axis=0)).tolist() if has_late
+        else [math.nan] * e.shape[1],
+        "max_error_after_1_5s": np.max(np.abs(e[late]), axis=0).tolist() if has_late
+        else [math.nan] * e.shape[1],
         "joint1_overshoot": over,
         "peak_torque": np.max(np.abs(tau), axis=0).tolist(),
         "saturated_fraction": float(np.mean(np.any(sat, axis=1))),
@@ -330,7 +333,8 @@ def run_reproduction(out="results/reproduce", horizon: float = 6.0, extra_gains=
         "gains": {k: gains_to_dict(g) for k, g in gains.items()},
         "wall_time_s": wall,
     }
-    (out / "report.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
+    (out / "report.json").write_text(
+        json.dumps(_finite_or_none(report), indent=2, default=_json_default, allow_nan=False) + "\n")
     (out / "report.md").write_text(_markdown(report))
     if figures:
         from . import plotting
@@ -342,6 +346,17 @@ def run_reproduction(out="results/reproduce", horizon: float = 6.0, extra_gains=
             plotting.plot_varsigma_sweep(report, out / "varsigma_sweep.png")
     log(f"  wrote report.md, report.json and figures to {out} ({wall:.1f} s)")
     return report
+
+
+def _finite_or_none(o):
+    """NaN/inf -> None, recursively, so report.json is strict JSON."""
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: _finite_or_none(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_finite_or_none(v) for v in o]
+    return o
 
 
 def _json_default(o):

@@ -1,0 +1,75 @@
+"""`vntsmc reproduce`: files, public npz format, report, CLI errors."""
+
+import json
+
+import numpy as np
+import pytest
+
+from vntsmc_cli import main
+from vntsmc_jax import paper, save_gains
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rep")
+    gains = out / "mine.json"
+    save_gains(paper.GAINS["AVNTSMC"]._replace(varsigma=paper.GAINS["AVNTSMC"].varsigma * 50),
+               gains)
+    rc = main(["reproduce", "--out", str(out), "--horizon", "0.3", "--no-variants",
+               "--gains", str(gains)])
+    assert rc == 0
+    return out
+
+
+def test_npz_public_format(reproduced):
+    for name in paper.CONTROLLERS:
+        with np.load(reproduced / f"{name}.npz") as z:
+            N = 600
+            assert z["t"].shape == (N,) and z["t"].dtype == np.float64
+            for key in ("q", "qd", "e", "tau"):
+                assert z[key].shape == (N, 2) and z[key].dtype == np.float64, key
+            np.testing.assert_allclose(z["t"], np.arange(N) * paper.SAMPLING_PERIOD, rtol=0,
+                                       atol=1e-15)
+            np.testing.assert_allclose(z["e"], z["q"] - z["qd"], rtol=0, atol=1e-15)
+            np.testing.assert_allclose(z["qd"][:, 0], np.sin(np.pi * z["t"]), atol=1e-14)
+            assert np.max(np.abs(z["tau"])) <= paper.SATURATION
+            np.testing.assert_array_equal(z["q"][0], [0.5, 0.5])
+    assert (reproduced / "MINE.npz").exists()
+
+
+def test_report_files(reproduced):
+    rep = json.loads((reproduced / "report.json").read_text())
+    keys = {c["key"] for c in rep["claims"]}
+    assert keys == {"acceptable_after_1_5s", "ntsmc1_joint2_error", "ntsmc2_overshoot",
+                    "ntsmc3_overshoot", "chattering", "avntsmc_peak_torque"}
+    assert set(rep["metrics"]) == {*paper.CONTROLLERS, "MINE"}
+    for m in rep["metrics"].values():
+        assert len(m["peak_torque"]) == 2 and m["peak_torque"][0] <= 80.0
+    md = (reproduced / "report.md").read_text()
+    assert "| claim | paper | ours | holds |" in md
+    for i, name in enumerate(paper.CONTROLLERS, start=1):
+        assert (reproduced / f"fig{i}_{name}.png").stat().st_size > 10_000
+
+
+def test_metrics_against_hand_computation():
+    from vntsmc_jax.reproduce import controller_metrics
+
+    t = np.arange(4000) * 5e-4
+    e = np.stack([0.5 * np.cos(2 * np.pi * t), 0.1 * np.ones_like(t)], axis=1)
+    tau = np.stack([80 * np.sign(np.sin(2 * np.pi * t)), np.zeros_like(t)], axis=1)
+    m = controller_metrics(t, e, tau)
+    assert m["joint1_overshoot"] == pytest.approx(0.5)  # cos reaches -0.5 at t = 0.5 s
+    assert m["max_error_after_1_5s"] == pytest.approx([0.5, 0.1])
+    assert m["rms_error_after_1_5s"][1] == pytest.approx(0.1)
+    assert m["peak_torque"] == [80.0, 0.0]
+    # 0 -> +80 at the first sample, then a 160 N·m switch at t = 0.5, 1.0, 1.5 s; over 2 s.
+    assert m["torque_tv_per_s"][0] == pytest.approx((80 + 3 * 160) / 2.0, rel=1e-12)
+
+
+def test_cli_rejects_bad_arguments(tmp_path, capsys):
+    assert main(["reproduce", "--horizon", "-1", "--out", str(tmp_path)]) == 2
+    assert "horizon" in capsys.readouterr().err
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"controller": "avntsmc"}')
+    assert main(["reproduce", "--gains", str(bad), "--out", str(tmp_path)]) == 2
+    assert "missing keys" in capsys.readouterr().err
