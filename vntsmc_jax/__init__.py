@@ -41,6 +41,9 @@ from ._integrators import rk4 as rk4  # noqa: E402
 from ._linalg import safe_norm as safe_norm  # noqa: E402
 from ._metrics import Metrics as Metrics  # noqa: E402
 from ._metrics import MetricsConfig as MetricsConfig  # noqa: E402
+from ._sharding import shard_batch as shard_batch  # noqa: E402
+from ._sharding import unpad as unpad  # noqa: E402
+from ._summary import summarize as summarize  # noqa: E402
 from ._plant import Mechanical as Mechanical  # noqa: E402
 from ._plant import Plant as Plant  # noqa: E402
 from ._plant import PlantState as PlantState  # noqa: E402

@@ -68,6 +68,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._plant import PlantState
+from ._trig import sin
 
 __all__ = [
     "DisturbanceParams",
@@ -204,7 +205,7 @@ def disturbance_torque(params: DisturbanceParams, t: Array) -> Array:
     on = (t >= params.step_time).astype(params.step_height.dtype)
     d = params.step_height * on
     if params.amplitude.shape[0]:
-        d = d + jnp.sum(params.amplitude * jnp.sin(params.omega * t + params.phase), axis=0)
+        d = d + jnp.sum(params.amplitude * sin(params.omega * t + params.phase), axis=0)
     return d
 
 

@@ -6,6 +6,9 @@
          [k3 + k2 cos q2,    k3           ]]
     g = [k4 sin q1 + k5 sin(q1 + q2),  k5 sin(q1 + q2)]
 
+Sines and cosines use the vectorized :mod:`vntsmc_jax._trig` (equal to ``jnp.sin`` to
+about one ulp, several times faster in batched float64 rollouts).
+
 Two Coriolis matrices are offered.  ``"paper"`` (the default) is (48) as
 printed, ``C = [[-h q2', -h q2'], [h q1', 0]]`` with ``h = k2 sin q2``; its
 ``C q'`` lacks one ``-h q1' q2'`` term, so ``M' - 2C`` is not skew-symmetric
@@ -21,6 +24,8 @@ import jax
 import jax.numpy as jnp
 
 from .._plant import Mechanical, Plant
+from .._trig import cos as _cos
+from .._trig import sin as _sin
 
 __all__ = ["ArmParams", "PAPER_MODEL_PARAMS", "PAPER_TRUE_PARAMS", "arm_energy", "two_link_arm"]
 
@@ -56,7 +61,7 @@ PAPER_MODEL_PARAMS = _params(8.77, 0.51, 0.76, 97.0, 6.174)
 
 def mass_matrix(params: ArmParams, q: Array) -> Array:
     """``M(q)`` (2, 2), symmetric positive definite for the paper's k."""
-    c2 = jnp.cos(q[1])
+    c2 = _cos(q[1])
     m11 = params.k1 + 2.0 * params.k2 * c2
     m12 = params.k3 + params.k2 * c2
     return jnp.stack([jnp.stack([m11, m12]), jnp.stack([m12, params.k3 + 0.0 * c2])])
@@ -64,8 +69,8 @@ def mass_matrix(params: ArmParams, q: Array) -> Array:
 
 def gravity(params: ArmParams, q: Array) -> Array:
     """``g(q)`` (2,)."""
-    s12 = jnp.sin(q[0] + q[1])
-    return jnp.stack([params.k4 * jnp.sin(q[0]) + params.k5 * s12, params.k5 * s12])
+    s12 = _sin(q[0] + q[1])
+    return jnp.stack([params.k4 * _sin(q[0]) + params.k5 * s12, params.k5 * s12])
 
 
 def _coriolis_fn(form: str):
@@ -73,7 +78,7 @@ def _coriolis_fn(form: str):
         raise ValueError(f"coriolis must be one of {CORIOLIS_FORMS}, got {form!r}")
 
     def coriolis(params: ArmParams, q: Array, dq: Array) -> Array:
-        h = params.k2 * jnp.sin(q[1])
+        h = params.k2 * _sin(q[1])
         c12 = -h * dq[1] if form == "paper" else -h * (dq[0] + dq[1])
         return jnp.stack([jnp.stack([-h * dq[1], c12]), jnp.stack([h * dq[0], 0.0 * h])])
 

@@ -1,0 +1,59 @@
+"""Statistics of a batch of :class:`~vntsmc_jax.Metrics` over the runs that did not diverge.
+
+>>> import numpy as np
+>>> from vntsmc_jax._metrics import Metrics
+>>> z = np.zeros((3, 2))
+>>> m = Metrics(*(z + [[1, 2], [3, 4], [5, 6]],) * 10, np.array([False, False, True]),
+...             np.array([np.inf, np.inf, 1.0]))
+>>> s = summarize(m)
+>>> s["diverged_fraction"], s["metrics"]["rms_error"]["mean"]
+(0.3333333333333333, [2.0, 3.0])
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["STATISTICS", "metrics_to_numpy", "summarize"]
+
+STATISTICS = ("mean", "median", "p5", "p95")
+
+
+def metrics_to_numpy(metrics) -> dict[str, np.ndarray]:
+    """``{name: array (B, ...)}`` of a batched :class:`Metrics`."""
+    return {k: np.asarray(v) for k, v in metrics._asdict().items()}
+
+
+def summarize(metrics) -> dict:
+    """Per-metric mean, median, 5th and 95th percentile over non-diverged runs.
+
+    Diverged runs are counted (``diverged_fraction``) and excluded; every statistic is
+    finite (``None`` when no run survived, and for ``divergence_time`` when none diverged,
+    whose statistics are over the diverged runs).
+
+    Returns:
+        ``{"realizations", "diverged", "diverged_fraction", "metrics": {name: {stat: value}}}``
+        with per-DOF metrics as lists.
+    """
+    m = metrics_to_numpy(metrics)
+    diverged = m["diverged"].astype(bool)
+    num = int(diverged.shape[0])
+    out: dict = {"realizations": num, "diverged": int(diverged.sum()),
+                 "diverged_fraction": float(diverged.mean()) if num else 0.0, "metrics": {}}
+    for name, v in m.items():
+        if name == "diverged":
+            continue
+        rows = v[diverged] if name == "divergence_time" else v[~diverged]
+        rows = rows.astype(float)
+        stats = {}
+        for stat in STATISTICS:
+            if rows.shape[0] == 0:
+                stats[stat] = None
+                continue
+            if stat == "mean":
+                val = rows.mean(axis=0)
+            else:
+                val = np.percentile(rows, {"median": 50, "p5": 5, "p95": 95}[stat], axis=0)
+            stats[stat] = val.tolist() if np.ndim(val) else float(val)
+        out["metrics"][name] = stats
+    return out
