@@ -16,6 +16,8 @@ __all__ = ["main"]
 #: subcommand -> (module, one-line help)
 SUBCOMMANDS = {
     "reproduce": ("vntsmc_cli.reproduce", "simulate the paper's four controllers and report"),
+    "tune": ("vntsmc_cli.tune", "tune gains by autodiff through the closed loop"),
+    "study": ("vntsmc_cli.study", "controllers over a batch of uncertainty realizations"),
 }
 
 
