@@ -268,6 +268,20 @@ def _simulate_all(gains_by_name: dict, options: dict, horizon: float, varsigma=N
     return runs, loops
 
 
+def initial_model_torque() -> list[float]:
+    """Torque the laws ask for at ``t = 0`` with the robust term removed (b = 0).
+
+    This is the model-based part ``-M0 (Υ⁻¹Λ⁻¹ sig(ε', 2-r) - q̈d) + C0 q̇ + g0`` at the
+    paper's initial state; with k4_0 = 97 it bounds the peak torque from below.
+    """
+    g = paper.GAINS["NTSMC1"]._replace(b1=jnp.asarray(0.0), b2=jnp.asarray(0.0),
+                                       b3=jnp.asarray(0.0))
+    ctrl = paper.controller_for(g)
+    u, _, _ = ctrl.step(g, ctrl.init(g), paper.X0, paper.reference(jnp.asarray(0.0)),
+                        paper.MODEL_PARAMS, paper.SAMPLING_PERIOD)
+    return np.asarray(u).tolist()
+
+
 def _metrics_of(run) -> dict:
     return controller_metrics(run["t"], run["e"], run["u"], diverged=run["diverged"],
                               divergence_time=float(run["divergence_time"]))
@@ -329,6 +343,7 @@ def run_reproduction(out="results/reproduce", horizon: float = 6.0, extra_gains=
         "behaviour": {k: behaviour(k, m) for k, m in metrics.items()},
         "metrics": metrics,
         "deterministic_window_s": windows,
+        "initial_model_torque_Nm": initial_model_torque(),
         "variants": variant_rows,
         "gains": {k: gains_to_dict(g) for k, g in gains.items()},
         "wall_time_s": wall,
@@ -396,6 +411,12 @@ def _markdown(rep: dict) -> str:
             f"{_fmt(m['lost_tracking_time']) if m['lost_tracking_time'] is not None else '-'} | "
             f"{_fmt(m['divergence_time']) if m['divergence_time'] is not None else '-'} |"
         )
+    tau0 = rep["initial_model_torque_Nm"]
+    L.append(f"\nAt t = 0 the model-based part of either law alone (robust term removed) asks for "
+             f"τ = [{tau0[0]:.1f}, {tau0[1]:.1f}] N·m at the paper's initial state (mostly the "
+             f"model gravity with k4_0 = 97). With the paper's λ and p/q, s < 0 on both joints at t = 0, "
+             f"so the robust term only adds to it: a joint-1 peak of 36 N·m is out of reach of "
+             f"laws (12) and (30) from the paper's initial state.\n")
     L.append("\n## Deterministic windows\n")
     L.append("Time until a 1e-13 rad change of the initial angles moves q by more than 1e-9 rad. "
              "Past it the sampled loops are chaotic at round-off level: two correct "
