@@ -18,6 +18,7 @@ SUBCOMMANDS = {
     "reproduce": ("vntsmc_cli.reproduce", "simulate the paper's four controllers and report"),
     "tune": ("vntsmc_cli.tune", "tune gains by autodiff through the closed loop"),
     "study": ("vntsmc_cli.study", "controllers over a batch of uncertainty realizations"),
+    "bench": ("vntsmc_cli.bench", "throughput of the batched study vs a plain NumPy loop"),
 }
 
 

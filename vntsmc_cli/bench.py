@@ -1,0 +1,51 @@
+"""``vntsmc bench``: throughput of the batched study against a plain NumPy loop."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--batch", type=int, nargs="+", default=[1, 64, 1024], metavar="B",
+                   help="batch sizes (default: 1 64 1024)")
+    p.add_argument("--horizon", type=float, default=4.0, metavar="SECONDS",
+                   help="simulated time (default 4 s = 8000 steps at 0.5 ms)")
+    p.add_argument("--dtype", choices=("float32", "float64"), default="float64")
+    p.add_argument("--no-grad", action="store_true", help="skip the value_and_grad timing")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object per configuration (and nothing else on stdout)")
+    p.add_argument("--out", default="results/bench", metavar="DIR",
+                   help="where bench.json is written (default results/bench)")
+
+
+def run(args) -> int:
+    import sys
+    from pathlib import Path
+
+    from vntsmc_jax.bench import run_benchmark
+
+    if any(b < 1 for b in args.batch):
+        raise ValueError("--batch sizes must be >= 1")
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    results = run_benchmark(tuple(args.batch), args.horizon, args.dtype, grad=not args.no_grad,
+                            progress=log)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.json").write_text(json.dumps(results, indent=2) + "\n")
+    for r in results:
+        if args.json:
+            print(json.dumps(r))
+        else:
+            line = (f"batch {r['batch']:5d}: {r['forward_realization_steps_per_s'] / 1e6:7.3f} M "
+                    f"realization-steps/s ({r['speedup_vs_numpy']:,.0f}x NumPy), forward "
+                    f"{r['forward_s']:.2f} s, compile {r['compile_s']:.1f} s")
+            if "value_and_grad_s" in r:
+                mb = (r["grad_peak_bytes"] or 0) / 2**20
+                line += (f", value_and_grad {r['value_and_grad_s']:.2f} s "
+                         f"({r['grad_over_forward']:.2f}x), grad peak {mb:.0f} MiB")
+            print(line)
+    print(f"wrote {out / 'bench.json'}", file=sys.stderr)
+    return 0
