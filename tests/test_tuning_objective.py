@@ -1,0 +1,38 @@
+"""Streaming metrics against a NumPy computation on the recorded trajectory; risk weights."""
+
+import jax.numpy as jnp
+import numpy as np
+
+from tuning.objective import Weights, risk_weights, rollout_metrics
+from tuning.uncertainty import nominal
+from vntsmc_jax import get_scenario, sinusoidal_disturbance
+
+
+def test_metrics_match_recorded_trajectory():
+    sc = get_scenario("arm")
+    g = sc.gains["AVNTSMC"]._replace(varsigma=jnp.full(2, 0.05))
+    loop = sc.closed_loop(g, horizon=0.2, disturbance=sinusoidal_disturbance)
+    real = nominal(sc)
+    real = real._replace(disturbance_params=(jnp.asarray([1.0, 2.0]), jnp.asarray([3.0, 1.0]),
+                                             jnp.asarray([0.1, 0.2])))
+    m = rollout_metrics(loop, g, real, settle_time=0.05, truncate=40)
+    tr = loop(g, real.true_params, real.model_params, real.x0, real.disturbance_params)
+    t, e, u, ur = (np.asarray(a) for a in (tr.t, tr.e, tr.u, tr.u_raw))
+    after = t >= 0.05 - 1e-12
+    T = len(t) * sc.sampling_period
+    np.testing.assert_allclose(m.mse, (e[after] ** 2).mean(0), rtol=1e-10)
+    np.testing.assert_allclose(m.max_err, np.abs(e[after]).max(0), rtol=1e-12)
+    np.testing.assert_allclose(m.tv, np.abs(np.diff(u, axis=0)).sum(0) / T, rtol=1e-10)
+    rho = np.maximum(np.abs(ur) / 80.0 - 1, 0)
+    np.testing.assert_allclose(m.sat, (rho / (1 + rho)).mean(), rtol=1e-10, atol=1e-15)
+    np.testing.assert_allclose(m.effort, ((u / 80.0) ** 2).mean(), rtol=1e-10)
+    assert float(m.diverged) == 0.0
+
+
+def test_cvar_weights_pick_worst():
+    losses = jnp.asarray([3.0, 9.0, 1.0, 7.0, jnp.nan, 2.0, 5.0, 4.0])
+    w = risk_weights(losses, Weights(risk="cvar", alpha=0.25))
+    expect = np.zeros(8)
+    expect[[1, 4]] = 0.5  # NaN counts as the worst, then 9
+    np.testing.assert_allclose(np.asarray(w), expect)
+    np.testing.assert_allclose(np.asarray(risk_weights(losses, Weights())), np.full(8, 1 / 8))

@@ -1,0 +1,1 @@
+"""Autodiff gain tuning for vntsmc_jax."""

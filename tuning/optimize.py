@@ -1,0 +1,206 @@
+"""The optimizer loop: optax Adam + clipping, validation, best-keeping, checkpoints, resume.
+
+Per iteration: ``(loss, g) = problem.value_and_grad(θ)`` (one compiled function, fixed
+shapes: it never recompiles after the first iteration); a non-finite loss or gradient
+is logged and the update is skipped; otherwise ``θ ← θ + adam(clip(g))``.  Every
+``validate_every`` iterations the validation objective is computed; the best θ by
+validation loss is kept, and training stops early after ``patience`` validations
+without improvement.  A checkpoint (JSON, never pickle: θ, the optimizer state's
+leaves, the best θ, the history) is written every ``checkpoint_every`` iterations and
+``resume=True`` continues from it.  Ctrl-C writes the best gains so far and returns.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from vntsmc_jax import save_gains
+
+from .parameterization import raw_from_json, raw_to_json, to_gains
+
+__all__ = ["TuneConfig", "TuneResult", "make_optimizer", "tune"]
+
+CHECKPOINT = "checkpoint.json"
+
+
+class TuneConfig(NamedTuple):
+    """Optimizer loop settings."""
+
+    steps: int = 40  # maximum iterations
+    learning_rate: float = 0.1  # Adam step in θ (log-gain) units
+    schedule: str = "cosine"  # "constant" or "cosine" (decay to 10% over `steps`)
+    clip: float = 1.0  # global-norm gradient clip
+    validate_every: int = 5
+    patience: int = 4  # validations without improvement before stopping (0: never stop)
+    checkpoint_every: int = 5
+    budget_seconds: float = math.inf  # wall-clock budget of the loop
+
+
+class TuneResult(NamedTuple):
+    raw: dict  # best θ by validation loss
+    gains: object  # the corresponding gains
+    best_validation: float
+    history: dict  # lists per key (see :func:`tune`)
+    interrupted: bool
+    skipped: int  # iterations whose update was skipped (non-finite)
+    compiles: int  # compiled versions of the training step (1 after a normal run)
+
+
+def make_optimizer(cfg: TuneConfig) -> optax.GradientTransformation:
+    """``clip_by_global_norm(clip)`` then Adam with the configured schedule."""
+    if cfg.schedule == "constant":
+        lr = cfg.learning_rate
+    elif cfg.schedule == "cosine":
+        lr = optax.cosine_decay_schedule(cfg.learning_rate, max(cfg.steps, 1), alpha=0.1)
+    else:
+        raise ValueError(f"schedule must be 'constant' or 'cosine', got {cfg.schedule!r}")
+    return optax.chain(optax.clip_by_global_norm(cfg.clip), optax.adam(lr))
+
+
+def _finite(tree) -> bool:
+    return all(bool(np.all(np.isfinite(np.asarray(x)))) for x in jax.tree_util.tree_leaves(tree))
+
+
+def _state_to_json(state) -> list:
+    return [np.asarray(x).tolist() for x in jax.tree_util.tree_leaves(state)]
+
+
+def _state_from_json(template, leaves: list):
+    flat, tdef = jax.tree_util.tree_flatten(template)
+    if len(flat) != len(leaves):
+        raise ValueError("checkpoint optimizer state does not match this configuration")
+    new = [jnp.asarray(np.asarray(v, dtype=np.asarray(t).dtype).reshape(np.shape(t)))
+           for t, v in zip(flat, leaves, strict=True)]
+    return jax.tree_util.tree_unflatten(tdef, new)
+
+
+def _progress(i, steps, loss, terms, val, best, elapsed):
+    bar_w = 20
+    done = int(bar_w * (i + 1) / max(steps, 1))
+    t = " ".join(f"{k[:5]}={v:.3g}" for k, v in terms.items() if v)
+    v = "" if val is None else f" val={val:.4g}"
+    sys.stderr.write(f"\r[{'#' * done}{'.' * (bar_w - done)}] {i + 1}/{steps} loss={loss:.4g} "
+                     f"({t}){v} best={best:.4g} {elapsed:.0f}s   ")
+    sys.stderr.flush()
+
+
+def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path | None = None,
+         resume: bool = False, callback: Callable | None = None, progress: bool = True):
+    """Tune ``θ`` from ``raw0`` on ``problem`` (a :class:`~tuning.problem.TuningProblem`).
+
+    Args:
+        problem: the tuning problem.
+        raw0: initial θ (see :func:`~tuning.parameterization.to_raw`).
+        cfg: :class:`TuneConfig`.
+        out: folder for ``checkpoint.json`` and ``best_gains.json`` (``None``: none).
+        resume: continue from ``out/checkpoint.json``.
+        callback: ``callback(i, record)`` after each iteration (may raise KeyboardInterrupt).
+        progress: print a progress line to stderr.
+
+    Returns:
+        :class:`TuneResult`; ``history`` holds per-iteration ``iteration``, ``loss``, each
+        term, ``kept``, ``skipped``, ``wall`` and, at validations, ``val_iteration``,
+        ``val_loss``, ``val_<term>``, ``val_wall``.
+    """
+    opt = make_optimizer(cfg)
+    out = None if out is None else Path(out)
+    raw = dict(raw0)
+    state = opt.init(raw)
+    hist: dict = {"iteration": [], "loss": [], "kept": [], "skipped": [], "wall": [],
+                  "val_iteration": [], "val_loss": [], "val_wall": []}
+    best_raw, best_val, start, stale, wall0 = dict(raw), math.inf, 0, 0, 0.0
+    if resume:
+        if out is None or not (out / CHECKPOINT).exists():
+            raise FileNotFoundError(f"no checkpoint to resume from in {out}")
+        ck = json.loads((out / CHECKPOINT).read_text())
+        raw = raw_from_json(problem.par, ck["raw"])
+        best_raw = raw_from_json(problem.par, ck["best_raw"])
+        state = _state_from_json(state, ck["opt_state"])
+        best_val, start, stale = float(ck["best_validation"]), int(ck["iteration"]), ck["stale"]
+        hist, wall0 = ck["history"], float(ck["wall"])
+
+    def save_checkpoint(i):
+        if out is None:
+            return
+        out.mkdir(parents=True, exist_ok=True)
+        ck = {"iteration": i, "raw": raw_to_json(raw), "best_raw": raw_to_json(best_raw),
+              "best_validation": best_val if math.isfinite(best_val) else 1e300,
+              "stale": stale, "opt_state": _state_to_json(state), "history": hist,
+              "wall": wall0 + time.time() - t0}
+        tmp = out / (CHECKPOINT + ".tmp")
+        tmp.write_text(json.dumps(ck))
+        tmp.replace(out / CHECKPOINT)
+
+    def validate(i):
+        nonlocal best_raw, best_val, stale
+        v, terms, _ = problem.raw_objective(raw)
+        hist["val_iteration"].append(i)
+        hist["val_loss"].append(v)
+        for k, x in terms.items():
+            hist.setdefault("val_" + k, []).append(x)
+        hist["val_wall"].append(wall0 + time.time() - t0)
+        if math.isfinite(v) and v < best_val:
+            best_raw, best_val, stale = dict(raw), v, 0
+        else:
+            stale += 1
+        return v
+
+    t0 = time.time()
+    interrupted, skipped = False, int(sum(hist["skipped"])) if hist["skipped"] else 0
+    try:
+        if start == 0:
+            validate(0)
+        for i in range(start, cfg.steps):
+            sv = problem.value_and_grad(raw)
+            loss = float(sv.loss)
+            ok = math.isfinite(loss) and _finite(sv.grad)
+            if ok:
+                upd, state = opt.update(sv.grad, state, raw)
+                raw = optax.apply_updates(raw, upd)
+            else:
+                skipped += 1
+                sys.stderr.write(f"\niteration {i + 1}: non-finite loss or gradient, skipped\n")
+            terms = {k: float(v) for k, v in sv.terms.items()}
+            hist["iteration"].append(i + 1)
+            hist["loss"].append(loss if math.isfinite(loss) else None)
+            for k, v in terms.items():
+                hist.setdefault(k, []).append(v if math.isfinite(v) else None)
+            hist["kept"].append(int(sv.kept))
+            hist["skipped"].append(0 if ok else 1)
+            hist["wall"].append(wall0 + time.time() - t0)
+            val = None
+            last = i + 1 == cfg.steps
+            if (i + 1) % cfg.validate_every == 0 or last:
+                val = validate(i + 1)
+            if (i + 1) % cfg.checkpoint_every == 0 or last:
+                save_checkpoint(i + 1)
+            if progress:
+                _progress(i, cfg.steps, loss, terms, val, best_val, wall0 + time.time() - t0)
+            if callback is not None:
+                callback(i + 1, {"loss": loss, "terms": terms, "ok": ok})
+            if cfg.patience and stale >= cfg.patience:
+                break
+            if wall0 + time.time() - t0 > cfg.budget_seconds:
+                break
+    except KeyboardInterrupt:
+        interrupted = True
+        sys.stderr.write("\ninterrupted: writing the best gains so far\n")
+    if progress:
+        sys.stderr.write("\n")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        save_gains(to_gains(problem.par, best_raw), out / "best_gains.json")
+        save_checkpoint(len(hist["iteration"]))
+    return TuneResult(best_raw, to_gains(problem.par, best_raw), best_val, hist, interrupted,
+                      skipped, problem._vg._cache_size())

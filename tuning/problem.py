@@ -1,0 +1,196 @@
+"""A tuning problem: scenario, parameterization, loops, realizations and the objective.
+
+:class:`TuningProblem` owns two closed loops built from the same scenario: a training
+loop (horizon ``train_horizon``, gradient surrogates on) and an evaluation loop
+(``validate_horizon``, exact).  Forward simulations are identical; the surrogates
+touch gradients only.
+
+Gradient (per step of the optimizer):
+
+1. per realization b: ``(ℓ_b, g_b) = value_and_grad(ℓ)(θ)`` (``vmap``), through the
+   checkpointed, optionally truncated scan of :func:`~tuning.objective.rollout_metrics`;
+2. realizations whose ``ℓ_b`` or ``g_b`` is not finite are dropped (counted);
+3. optionally each ``g_b`` is clipped to norm ``per_realization_clip``;
+4. ``g = Σ ω_b g_b / Σ ω_b`` over the kept b, with ``ω`` the risk weights (mean or CVaR).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vntsmc_jax import ClosedLoop, sinusoidal_disturbance
+
+from .objective import Metrics, Weights, batch_objective, loss_terms, risk_weights, rollout_metrics
+from .parameterization import Parameterization, to_gains
+from .uncertainty import Realization, take
+
+__all__ = ["GradientOptions", "StepValue", "TuningProblem"]
+
+Array = jax.Array
+
+
+class GradientOptions(NamedTuple):
+    """How gradients are made usable (module docs of :mod:`tuning.objective`)."""
+
+    truncate: int = 0  # samples per truncated-BPTT window (0: full gradient, the default)
+    grad_eps: float = 1e-3  # gradient-only smoothing of the fractional powers
+    saturation: str = "straight_through"  # saturation gradient: "exact" or "straight_through"
+    per_realization_clip: float = 0.0  # clip each realization's gradient norm (0: off)
+    varsigma_floor: float = 0.0  # boundary-layer surrogate: gradients as if ς + floor (0: off)
+
+
+def surrogate_controller(controller, varsigma_floor: float):
+    """``controller`` whose forward output is exact but whose gradient is the law's at ς + floor.
+
+    ``u = u_s + stop_gradient(u - u_s)`` with ``u_s`` the law (47) evaluated with the
+    boundary layer ``ς + varsigma_floor``; the same for the adaptive state.  The thin
+    layer of the paper (ς = 0.001) makes the sampled loop's one-step Jacobian expand by
+    orders of magnitude; the thicker layer bounds it while the simulation stays exact.
+    """
+    if not varsigma_floor:
+        return controller
+
+    def step(gains, state, x, ref, model, dt):
+        u, st, info = controller.step(gains, state, x, ref, model, dt)
+        smooth = gains._replace(varsigma=gains.varsigma + varsigma_floor)
+        us, sts, _ = controller.step(smooth, state, x, ref, model, dt)
+        mix = lambda a, b: b + jax.lax.stop_gradient(a - b)  # noqa: E731
+        return mix(u, us), jax.tree_util.tree_map(mix, st, sts), info
+
+    return controller._replace(step=step)
+
+
+class StepValue(NamedTuple):
+    """Output of :meth:`TuningProblem.value_and_grad`."""
+
+    loss: Array  # () risk of ℓ over the training batch
+    terms: dict  # {term: ()} risk-weighted terms
+    grad: dict  # like θ
+    kept: Array  # () number of realizations with a finite gradient
+
+
+class TuningProblem:
+    """Everything a tuner needs; methods are jit-compiled once per shape.
+
+    Args:
+        scenario: a :class:`~vntsmc_jax.scenarios.Scenario`.
+        par: the :class:`~tuning.parameterization.Parameterization`.
+        train, validate: batched :class:`~tuning.uncertainty.Realization` (fixed).
+        weights: objective :class:`~tuning.objective.Weights`.
+        train_horizon, validate_horizon: seconds.
+        gradient: :class:`GradientOptions`.
+        chunk: realizations per forward evaluation call (bounded memory).
+    """
+
+    def __init__(self, scenario, par: Parameterization, train: Realization,
+                 validate: Realization, *, weights: Weights = Weights(),
+                 train_horizon: float = 2.0, validate_horizon: float = 4.0,
+                 gradient: GradientOptions = GradientOptions(), chunk: int = 64):
+        self.scenario, self.par, self.weights = scenario, par, weights.check()
+        self.train, self.validate = train, validate
+        self.gradient = gradient
+        g0 = par.template
+        opts = {"grad_eps": gradient.grad_eps} if gradient.grad_eps else {}
+        ctrl = surrogate_controller(scenario.controller(g0, **opts), gradient.varsigma_floor)
+        self.train_loop = ClosedLoop(
+            scenario.plant, ctrl, scenario.reference, horizon=train_horizon,
+            sampling_period=scenario.sampling_period, saturation=scenario.saturation,
+            checkpoint=True, saturation_gradient=gradient.saturation,
+            disturbance=sinusoidal_disturbance)
+        self.eval_loop = scenario.closed_loop(
+            g0, horizon=validate_horizon, disturbance=sinusoidal_disturbance)
+        self._eval_loops = {par.kind: self.eval_loop}
+        self.validate_horizon = validate_horizon
+        W = gradient.truncate
+        if W and self.train_loop.num_steps % W:
+            raise ValueError(f"truncate={W} must divide the {self.train_loop.num_steps} "
+                             "training samples")
+        self.chunk = int(chunk)
+        self._vg = jax.jit(self._value_and_grad)
+        self._fwd = jax.jit(self._forward, static_argnums=(2,))
+
+    # -- training ----------------------------------------------------------------------------
+    def _per_realization(self, raw, real):
+        m = rollout_metrics(self.train_loop, to_gains(self.par, raw), real,
+                            settle_time=self.weights.settle_time, truncate=self.gradient.truncate)
+        terms = loss_terms(m, self.weights)
+        return sum(terms.values()), terms
+
+    def _value_and_grad(self, raw, train: Realization) -> StepValue:
+        f = jax.value_and_grad(self._per_realization, has_aux=True)
+        (losses, terms), grads = jax.vmap(f, in_axes=(None, 0))(raw, train)
+        leaves = jax.tree_util.tree_leaves(grads)
+        finite = jnp.isfinite(losses)
+        for g in leaves:
+            finite = finite & jnp.all(jnp.isfinite(g.reshape(g.shape[0], -1)), axis=1)
+        om = risk_weights(losses, self.weights)
+        loss = jnp.sum(om * losses)
+        tmean = {k: jnp.sum(om * v) for k, v in terms.items()}
+        c = self.gradient.per_realization_clip
+        if c:
+            gn = jnp.sqrt(sum(jnp.sum(jnp.where(jnp.isfinite(g), g, 0.0).reshape(g.shape[0], -1)
+                                      ** 2, axis=1) for g in leaves))
+            scale = jnp.minimum(1.0, c / jnp.where(gn > 0, gn, 1.0))
+        else:
+            scale = jnp.ones_like(losses)
+        omk = jnp.where(finite, om, 0.0)
+        tot = jnp.sum(omk)
+        omk = omk * scale / jnp.where(tot > 0, tot, 1.0)
+
+        def combine(g):
+            g = jnp.where(finite.reshape((-1,) + (1,) * (g.ndim - 1)), g, 0.0)
+            return jnp.tensordot(omk, g, axes=1)
+
+        grad = jax.tree_util.tree_map(combine, grads)
+        grad = jax.tree_util.tree_map(lambda g: jnp.where(tot > 0, g, jnp.nan), grad)
+        return StepValue(loss, tmean, grad, jnp.sum(finite))
+
+    def value_and_grad(self, raw) -> StepValue:
+        """Training risk, its terms and the robust batch gradient at ``θ = raw``."""
+        return self._vg(raw, self.train)
+
+    # -- evaluation --------------------------------------------------------------------------
+    def _loop_for(self, gains, which: str):
+        if which == "train":
+            return self.train_loop
+        kind = "ntsmc" if type(gains).__name__ == "NTSMCGains" else "avntsmc"
+        if kind not in self._eval_loops:
+            self._eval_loops[kind] = self.scenario.closed_loop(
+                gains, horizon=self.validate_horizon, disturbance=sinusoidal_disturbance)
+        return self._eval_loops[kind]
+
+    def _forward(self, gains, batch: Realization, which: str) -> Metrics:
+        loop = self._loop_for(gains, which)
+        f = lambda r: rollout_metrics(loop, gains, r, settle_time=self.weights.settle_time)  # noqa: E731
+        return jax.vmap(f)(batch)
+
+    def metrics(self, gains, batch: Realization | None = None, which: str = "validate") -> Metrics:
+        """Metrics (B, ...) of ``gains`` on ``batch`` (default: the validation set), chunked.
+
+        Gains of either kind are accepted (compiles once per kind and chunk shape).
+        """
+        batch = self.validate if batch is None else batch
+        B = jax.tree_util.tree_leaves(batch)[0].shape[0]
+        c = min(self.chunk, B)
+        out = []
+        for i in range(0, B, c):
+            idx = np.arange(i, i + c) % B  # pad the last chunk by wrapping: fixed shapes
+            m = self._fwd(gains, take(batch, idx), which)
+            keep = min(c, B - i)
+            out.append(jax.tree_util.tree_map(lambda v, k=keep: np.asarray(v)[:k], m))
+        return Metrics(*(np.concatenate(x) for x in zip(*out, strict=True)))
+
+    def objective(self, gains, batch: Realization | None = None, which: str = "validate"):
+        """``(risk, {term: value}, metrics)`` of ``gains`` on a batch (forward only)."""
+        m = self.metrics(gains, batch, which)
+        loss, terms = batch_objective(Metrics(*(jnp.asarray(v) for v in m)), self.weights)
+        return float(loss), {k: float(v) for k, v in terms.items()}, m
+
+    def raw_objective(self, raw, which: str = "validate"):
+        """:meth:`objective` at ``θ = raw``."""
+        batch = self.validate if which == "validate" else self.train
+        return self.objective(to_gains(self.par, raw), batch, which)

@@ -1,0 +1,125 @@
+"""Report and figures of a tuning run (markdown + matplotlib, Agg backend)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import numpy as np
+
+__all__ = ["metric_row", "write_figures", "write_report"]
+
+
+def metric_row(name: str, objective: float, m) -> dict:
+    """Summary of validation metrics (B, ...) for the report table."""
+    ok = np.asarray(m.diverged) < 0.5
+    sel = lambda a: np.asarray(a)[ok] if ok.any() else np.asarray(a)  # noqa: E731
+    return {
+        "name": name, "objective": objective,
+        "mse": sel(m.mse).mean(0).tolist(), "tv": sel(m.tv).mean(0).tolist(),
+        "max_err_p95": np.percentile(sel(m.max_err), 95, axis=0).tolist(),
+        "sat_frac": float(sel(m.sat_frac).mean()), "diverged": int((~ok).sum()),
+        "realizations": int(ok.size),
+    }
+
+
+def _fmt(v):
+    return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
+
+
+def write_report(path, *, initial, tuned, rows, comparison, config, wall) -> None:
+    """Write ``report.md``."""
+    from vntsmc_jax import gains_to_dict
+
+    gi, gt = gains_to_dict(initial), gains_to_dict(tuned)
+    lines = ["# Gain tuning report", "",
+             f"Controller: {gt['controller']}; plant: {config['plant']}; "
+             f"{config['train']} training realizations ({config['train_horizon']} s), "
+             f"{config['validate']} validation realizations ({config['validate_horizon']} s), "
+             f"seed {config['seed']}. Total wall time {wall:.0f} s.", "",
+             "## Gains", "", "| gain | initial | tuned |", "| --- | --- | --- |"]
+    for k in gt:
+        if k != "controller":
+            lines.append(f"| {k} | {gi[k]} | {_fmt(np.atleast_1d(gt[k]))} |")
+    lines += ["", "## Validation (realizations never seen in training)", "",
+              "Means over non-diverged realizations; objective = risk of the weighted sum "
+              "(lower is better).", "",
+              "| controller | objective | tracking MSE [rad²] | torque TV [N·m/s] | "
+              "p95 max abs(e) after settle [rad] | saturated fraction | diverged |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['name']} | {r['objective']:.4g} | {_fmt(r['mse'])} | {_fmt(r['tv'])} "
+                     f"| {_fmt(r['max_err_p95'])} | {r['sat_frac']:.3f} | "
+                     f"{r['diverged']}/{r['realizations']} |")
+    c = comparison
+    lines += ["", "## Gradient vs gradient-free baseline at equal wall time", "",
+              f"Gradient tuner: {c['gradient_wall']:.0f} s, validation objective "
+              f"{c['gradient_validation']:.4g}.  Random search ({c['baseline_evaluations']} "
+              f"evaluations in {c['baseline_wall']:.0f} s, same start, same objective): "
+              f"validation objective {c['baseline_validation']:.4g}.", "",
+              "Figures: `loss_curves.png`, `nominal_before_after.png`, `validation_bands.png`.",
+              ""]
+    Path(path).write_text("\n".join(lines))
+
+
+def write_figures(out, history, *, nominal_before, nominal_after, bands) -> None:
+    """Loss curves, nominal tracking error/torque before/after, validation error bands."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    it = history["iteration"]
+    ax.semilogy(it, [np.nan if v is None else v for v in history["loss"]], label="training")
+    ax.semilogy(history["val_iteration"], history["val_loss"], "o-", label="validation")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("objective")
+    ax.set_title("Loss curves (after the boundary-layer continuation)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "loss_curves.png", dpi=120)
+    plt.close(fig)
+
+    fig, axs = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
+    for j in range(2):
+        for tr, lab in ((nominal_before, "paper gains"), (nominal_after, "tuned")):
+            t = np.asarray(tr.t)
+            axs[0, j].plot(t, np.asarray(tr.e)[:, j], label=lab, lw=0.8)
+            axs[1, j].plot(t, np.asarray(tr.u)[:, j], label=lab, lw=0.6)
+        axs[0, j].set_ylim(-0.6, 0.6)
+        axs[0, j].set_title(f"joint {j + 1} tracking error [rad] (clipped view)")
+        axs[1, j].set_title(f"joint {j + 1} torque [N·m]")
+        axs[1, j].set_xlabel("t [s]")
+        for a in axs[:, j]:
+            a.grid(alpha=0.3)
+            a.legend(loc="upper right", fontsize=8)
+    fig.suptitle("Nominal plant: paper AVNTSMC gains vs tuned")
+    fig.tight_layout()
+    fig.savefig(out / "nominal_before_after.png", dpi=120)
+    plt.close(fig)
+
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
+    for j in range(2):
+        for lab, (t, e) in bands.items():
+            ae = np.abs(np.asarray(e)[:, :, j])
+            lo, med, hi = np.percentile(ae, [5, 50, 95], axis=0)
+            axs[j].semilogy(t, np.maximum(med, 1e-6), label=f"{lab} median")
+            axs[j].fill_between(t, np.maximum(lo, 1e-6), np.maximum(hi, 1e-6), alpha=0.25,
+                                label=f"{lab} 5-95 %")
+        axs[j].set_title(f"joint {j + 1}: |e| over validation realizations [rad]")
+        axs[j].set_xlabel("t [s]")
+        axs[j].grid(True, which="both", alpha=0.3)
+        axs[j].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "validation_bands.png", dpi=120)
+    plt.close(fig)
+
+
+def trajectories(loop, gains, batch):
+    """Recorded trajectories of a batch (for bands); ``loop`` should decimate records."""
+    f = jax.jit(jax.vmap(lambda r: loop.rollout(gains, r.true_params, r.model_params, r.x0,
+                                                 r.disturbance_params)))
+    return f(batch)
