@@ -296,16 +296,19 @@ def sample_realizations(uncertainty: Uncertainty, key: Array, num: int, scenario
     x1 = jnp.broadcast_to(jnp.asarray(scenario.x0.x1, dtype), (num, n))
     x2 = jnp.broadcast_to(jnp.asarray(scenario.x0.x2, dtype), (num, n))
     if u.x1_spread is not None:
-        x1 = x1 + _arr(u.x1_spread, n, dtype) * _xi(kx1, (num, n), u.initial_distribution, dtype)
+        x1 = x1 + _arr(u.x1_spread, n, dtype)[None] * _xi(
+            kx1, (num, n), u.initial_distribution, dtype)
     if u.x2_spread is not None:
-        x2 = x2 + _arr(u.x2_spread, n, dtype) * _xi(kx2, (num, n), u.initial_distribution, dtype)
+        x2 = x2 + _arr(u.x2_spread, n, dtype)[None] * _xi(
+            kx2, (num, n), u.initial_distribution, dtype)
 
     amps, omegas, phases = [], [], []
     if u.sinusoid is not None:
         s = u.sinusoid
         ka, kf, kp = jax.random.split(k_sin, 3)
         shape = (num, s.components, n)
-        amps.append(_arr(s.amplitude, n, dtype) * jax.random.uniform(ka, shape, dtype))
+        scale = _arr(s.amplitude, n, dtype)[None, None]
+        amps.append(scale * jax.random.uniform(ka, shape, dtype))
         f = jax.random.uniform(kf, shape, dtype, s.frequency[0], s.frequency[1])
         omegas.append(2.0 * math.pi * f)
         phases.append(jax.random.uniform(kp, shape, dtype, 0.0, 2.0 * math.pi))
@@ -314,7 +317,7 @@ def sample_realizations(uncertainty: Uncertainty, key: Array, num: int, scenario
         kf, kp = jax.random.split(k_noise)
         shape = (num, s.components, n)
         amps.append(jnp.broadcast_to(
-            _arr(s.std, n, dtype) * math.sqrt(2.0 / s.components), shape))
+            _arr(s.std, n, dtype)[None, None] * math.sqrt(2.0 / s.components), shape))
         omegas.append(2.0 * math.pi * jax.random.uniform(kf, shape, dtype, 0.0, s.cutoff))
         # cos(θ) = sin(θ + π/2): the random phase makes the offset immaterial.
         phases.append(jax.random.uniform(kp, shape, dtype, 0.0, 2.0 * math.pi))
@@ -324,7 +327,8 @@ def sample_realizations(uncertainty: Uncertainty, key: Array, num: int, scenario
         dist = [jnp.zeros((num, 0, n), dtype)] * 3
     if u.step is not None:
         kh, kt = jax.random.split(k_step)
-        h = _arr(u.step.height, n, dtype) * jax.random.uniform(kh, (num, n), dtype, -1.0, 1.0)
+        h = _arr(u.step.height, n, dtype)[None] * jax.random.uniform(
+            kh, (num, n), dtype, -1.0, 1.0)
         t_on = jax.random.uniform(kt, (num,), dtype, u.step.time[0], u.step.time[1])
     else:
         h, t_on = jnp.zeros((num, n), dtype), jnp.full((num,), jnp.inf, dtype)
