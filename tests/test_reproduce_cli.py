@@ -47,6 +47,7 @@ def test_report_files(reproduced):
         assert len(m["peak_torque"]) == 2 and m["peak_torque"][0] <= 80.0
     md = (reproduced / "report.md").read_text()
     assert "| claim | paper | ours | holds |" in md
+    assert "max \\|e\\|" in md  # pipes inside cells are escaped
     for i, name in enumerate(paper.CONTROLLERS, start=1):
         assert (reproduced / f"fig{i}_{name}.png").stat().st_size > 10_000
 

@@ -394,7 +394,8 @@ def _markdown(rep: dict) -> str:
     L.append("| claim | paper | ours | holds |")
     L.append("|---|---|---|---|")
     for c in rep["claims"]:
-        L.append(f"| {c['claim']} | {c['paper']} | {_fmt(c['ours'])} | "
+        cell = c["claim"].replace("|", "\\|")
+        L.append(f"| {cell} | {c['paper']} | {_fmt(c['ours'])} | "
                  f"{'yes' if c['holds'] else '**no**'} |")
     n_hold = sum(c["holds"] for c in rep["claims"])
     L.append(f"\n{n_hold} of {len(rep['claims'])} claims hold for the faithful laws.\n")
