@@ -4,17 +4,20 @@ import jax.numpy as jnp
 import numpy as np
 
 from tuning.objective import Weights, risk_weights, rollout_metrics
-from tuning.uncertainty import nominal
-from vntsmc_jax import get_scenario, sinusoidal_disturbance
+from tuning.problem import take
+from vntsmc_jax import get_scenario, study_loop
+from vntsmc_jax.uncertainty import DisturbanceParams, nominal_realizations
 
 
 def test_metrics_match_recorded_trajectory():
     sc = get_scenario("arm")
     g = sc.gains["AVNTSMC"]._replace(varsigma=jnp.full(2, 0.05))
-    loop = sc.closed_loop(g, horizon=0.2, disturbance=sinusoidal_disturbance)
-    real = nominal(sc)
-    real = real._replace(disturbance_params=(jnp.asarray([1.0, 2.0]), jnp.asarray([3.0, 1.0]),
-                                             jnp.asarray([0.1, 0.2])))
+    loop = study_loop(sc, g, horizon=0.2)
+    real = take(nominal_realizations(sc, 1), 0)
+    dist = DisturbanceParams(jnp.asarray([[1.0, 2.0]]), jnp.asarray([[3.0, 1.0]]),
+                             jnp.asarray([[0.1, 0.2]]), jnp.asarray([0.5, -0.5]),
+                             jnp.asarray(0.1))
+    real = real._replace(disturbance_params=dist)
     m = rollout_metrics(loop, g, real, settle_time=0.05, truncate=40)
     tr = loop(g, real.true_params, real.model_params, real.x0, real.disturbance_params)
     t, e, u, ur = (np.asarray(a) for a in (tr.t, tr.e, tr.u, tr.u_raw))

@@ -12,8 +12,7 @@ from tuning.gradcheck import gradient_check
 from tuning.optimize import TuneConfig, tune
 from tuning.parameterization import parameterize, to_raw
 from tuning.problem import GradientOptions, StepValue, TuningProblem
-from tuning.uncertainty import sample
-from vntsmc_jax import get_scenario, load_gains, paper
+from vntsmc_jax import default_uncertainty, get_scenario, load_gains, paper, sample_realizations
 
 
 class Quadratic:
@@ -105,8 +104,9 @@ def small_problem():
     sc = get_scenario("arm")
     g = sc.gains["AVNTSMC"]._replace(varsigma=jnp.full(2, 0.05))
     par = parameterize(g)
-    tr = sample(sc, jax.random.PRNGKey(0), 2)
-    va = sample(sc, jax.random.PRNGKey(1), 2)
+    unc = default_uncertainty(sc)
+    tr = sample_realizations(unc, jax.random.key(0), 2, sc)
+    va = sample_realizations(unc, jax.random.key(1), 2, sc)
     from tuning.objective import Weights
 
     return TuningProblem(sc, par, tr, va, weights=Weights(settle_time=0.0),

@@ -120,8 +120,9 @@ def rollout_metrics(loop: ClosedLoop, gains, real, *, settle_time: float = 0.5,
         loop: a configured :class:`~vntsmc_jax.ClosedLoop` (its ``step`` is used; its
             ``record_every`` is ignored).
         gains: controller gains.
-        real: a realization with fields ``true_params``, ``model_params``, ``x0`` and
-            ``disturbance_params`` (and optionally ``measurement_params``).
+        real: one row of :class:`~vntsmc_jax.uncertainty.Realizations` (fields
+            ``true_params``, ``model_params``, ``x0``, ``disturbance_params``,
+            ``measurement_params``).
         settle_time: t_s of the tracking terms [s].
         truncate: W > 0 cuts the state's gradient every W samples (truncated BPTT);
             0: the exact gradient.  ``loop.num_steps`` must be a multiple of W.
@@ -129,11 +130,13 @@ def rollout_metrics(loop: ClosedLoop, gains, real, *, settle_time: float = 0.5,
     Returns:
         :class:`Metrics` of this run.
 
-    >>> from vntsmc_jax import get_scenario
-    >>> from tuning.uncertainty import nominal
+    >>> import jax
+    >>> from vntsmc_jax import get_scenario, study_loop
+    >>> from vntsmc_jax.uncertainty import nominal_realizations
     >>> sc = get_scenario("arm")
-    >>> loop = sc.closed_loop(horizon=0.01)
-    >>> m = rollout_metrics(loop, sc.gains["AVNTSMC"], nominal(sc), settle_time=0.0)
+    >>> loop = study_loop(sc, horizon=0.01)
+    >>> real = jax.tree.map(lambda v: v[0], nominal_realizations(sc, 1))
+    >>> m = rollout_metrics(loop, sc.gains["AVNTSMC"], real, settle_time=0.0)
     >>> m.mse.shape
     (2,)
     """

@@ -22,15 +22,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vntsmc_jax import ClosedLoop, sinusoidal_disturbance
+from vntsmc_jax import ClosedLoop, study_loop
+from vntsmc_jax.uncertainty import Realizations, disturbance_torque, noisy_measurement
 
 from .objective import Metrics, Weights, batch_objective, loss_terms, risk_weights, rollout_metrics
 from .parameterization import Parameterization, to_gains
-from .uncertainty import Realization, take
 
-__all__ = ["GradientOptions", "StepValue", "TuningProblem"]
+__all__ = ["GradientOptions", "StepValue", "TuningProblem", "take"]
 
 Array = jax.Array
+
+
+def take(batch: Realizations, idx) -> Realizations:
+    """Rows ``idx`` of a batch of realizations (every leaf indexed on axis 0)."""
+    return jax.tree.map(lambda v: v[idx], batch)
 
 
 class GradientOptions(NamedTuple):
@@ -79,17 +84,21 @@ class TuningProblem:
     Args:
         scenario: a :class:`~vntsmc_jax.scenarios.Scenario`.
         par: the :class:`~tuning.parameterization.Parameterization`.
-        train, validate: batched :class:`~tuning.uncertainty.Realization` (fixed).
+        train, validate: :class:`~vntsmc_jax.uncertainty.Realizations` (fixed), from
+            :func:`~vntsmc_jax.sample_realizations` with different keys.
         weights: objective :class:`~tuning.objective.Weights`.
         train_horizon, validate_horizon: seconds.
         gradient: :class:`GradientOptions`.
         chunk: realizations per forward evaluation call (bounded memory).
+        measurement_noise: give the loops the measurement stage
+            (``uncertainty.has_measurement_noise``), as :func:`~vntsmc_jax.study_loop` does.
     """
 
-    def __init__(self, scenario, par: Parameterization, train: Realization,
-                 validate: Realization, *, weights: Weights = Weights(),
+    def __init__(self, scenario, par: Parameterization, train: Realizations,
+                 validate: Realizations, *, weights: Weights = Weights(),
                  train_horizon: float = 2.0, validate_horizon: float = 4.0,
-                 gradient: GradientOptions = GradientOptions(), chunk: int = 64):
+                 gradient: GradientOptions = GradientOptions(), chunk: int = 64,
+                 measurement_noise: bool = False):
         self.scenario, self.par, self.weights = scenario, par, weights.check()
         self.train, self.validate = train, validate
         self.gradient = gradient
@@ -100,9 +109,11 @@ class TuningProblem:
             scenario.plant, ctrl, scenario.reference, horizon=train_horizon,
             sampling_period=scenario.sampling_period, saturation=scenario.saturation,
             checkpoint=True, saturation_gradient=gradient.saturation,
-            disturbance=sinusoidal_disturbance)
-        self.eval_loop = scenario.closed_loop(
-            g0, horizon=validate_horizon, disturbance=sinusoidal_disturbance)
+            disturbance=disturbance_torque,
+            measurement=noisy_measurement if measurement_noise else None)
+        self.measurement_noise = bool(measurement_noise)
+        self.eval_loop = study_loop(scenario, g0, horizon=validate_horizon,
+                                    measurement_noise=self.measurement_noise)
         self._eval_loops = {par.kind: self.eval_loop}
         self.validate_horizon = validate_horizon
         W = gradient.truncate
@@ -120,7 +131,7 @@ class TuningProblem:
         terms = loss_terms(m, self.weights)
         return sum(terms.values()), terms
 
-    def _value_and_grad(self, raw, train: Realization) -> StepValue:
+    def _value_and_grad(self, raw, train: Realizations) -> StepValue:
         f = jax.value_and_grad(self._per_realization, has_aux=True)
         (losses, terms), grads = jax.vmap(f, in_axes=(None, 0))(raw, train)
         leaves = jax.tree_util.tree_leaves(grads)
@@ -159,16 +170,17 @@ class TuningProblem:
             return self.train_loop
         kind = "ntsmc" if type(gains).__name__ == "NTSMCGains" else "avntsmc"
         if kind not in self._eval_loops:
-            self._eval_loops[kind] = self.scenario.closed_loop(
-                gains, horizon=self.validate_horizon, disturbance=sinusoidal_disturbance)
+            self._eval_loops[kind] = study_loop(self.scenario, gains,
+                                                horizon=self.validate_horizon,
+                                                measurement_noise=self.measurement_noise)
         return self._eval_loops[kind]
 
-    def _forward(self, gains, batch: Realization, which: str) -> Metrics:
+    def _forward(self, gains, batch: Realizations, which: str) -> Metrics:
         loop = self._loop_for(gains, which)
         f = lambda r: rollout_metrics(loop, gains, r, settle_time=self.weights.settle_time)  # noqa: E731
         return jax.vmap(f)(batch)
 
-    def metrics(self, gains, batch: Realization | None = None, which: str = "validate") -> Metrics:
+    def metrics(self, gains, batch: Realizations | None = None, which: str = "validate") -> Metrics:
         """Metrics (B, ...) of ``gains`` on ``batch`` (default: the validation set), chunked.
 
         Gains of either kind are accepted (compiles once per kind and chunk shape).
@@ -184,7 +196,7 @@ class TuningProblem:
             out.append(jax.tree_util.tree_map(lambda v, k=keep: np.asarray(v)[:k], m))
         return Metrics(*(np.concatenate(x) for x in zip(*out, strict=True)))
 
-    def objective(self, gains, batch: Realization | None = None, which: str = "validate"):
+    def objective(self, gains, batch: Realizations | None = None, which: str = "validate"):
         """``(risk, {term: value}, metrics)`` of ``gains`` on a batch (forward only)."""
         m = self.metrics(gains, batch, which)
         loss, terms = batch_objective(Metrics(*(jnp.asarray(v) for v in m)), self.weights)

@@ -121,5 +121,5 @@ def write_figures(out, history, *, nominal_before, nominal_after, bands) -> None
 def trajectories(loop, gains, batch):
     """Recorded trajectories of a batch (for bands); ``loop`` should decimate records."""
     f = jax.jit(jax.vmap(lambda r: loop.rollout(gains, r.true_params, r.model_params, r.x0,
-                                                 r.disturbance_params)))
+                                                 r.disturbance_params, r.measurement_params)))
     return f(batch)

@@ -3,9 +3,15 @@
 Config file (JSON or TOML) keys, all optional: ``train_horizon``, ``validate_horizon``,
 ``weights`` (fields of :class:`~tuning.objective.Weights`), ``gradient`` (fields of
 :class:`~tuning.problem.GradientOptions`), ``optimizer`` (fields of
-:class:`~tuning.optimize.TuneConfig`), ``uncertainty`` (fields of
-:class:`~tuning.uncertainty.UncertaintyModel`), ``free`` (list of gain names),
-``continuation`` (bool).  Unknown keys are errors.
+:class:`~tuning.optimize.TuneConfig`), ``uncertainty`` (the study's uncertainty model:
+a path to a ``vntsmc study --config`` file, relative to the config file, or the same
+table inline; default :func:`~vntsmc_jax.default_uncertainty`), ``free`` (list of gain
+names), ``continuation`` (bool).  Unknown keys are errors.
+
+Realizations are the study's: validation is exactly
+``sample_realizations(unc, jax.random.key(seed), validate, scenario)``, the set that
+``vntsmc study --seed SEED --realizations VALIDATE`` draws; training uses the key
+``fold_in(key(seed), 1)``, so the two sets are independent.
 """
 
 from __future__ import annotations
@@ -19,22 +25,29 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from vntsmc_jax import PlantState, get_scenario, load_gains, save_gains, sinusoidal_disturbance
+from vntsmc_jax import (
+    default_uncertainty,
+    get_scenario,
+    load_gains,
+    load_uncertainty,
+    sample_realizations,
+    save_gains,
+    study_loop,
+)
+from vntsmc_jax.uncertainty import nominal_realizations, uncertainty_from_dict
 
 from .baseline import continuation, random_search
 from .objective import Weights
 from .optimize import TuneConfig, tune
 from .parameterization import parameterize, to_gains, to_raw
-from .problem import GradientOptions, TuningProblem
+from .problem import GradientOptions, TuningProblem, take
 from .report import metric_row, trajectories, write_figures, write_report
-from .uncertainty import UncertaintyModel, nominal, sample, take
 
 __all__ = ["load_config", "run_tuning"]
 
 _TOP = {"train_horizon", "validate_horizon", "weights", "gradient", "optimizer", "uncertainty",
         "free", "continuation"}
-_SECTIONS = {"weights": Weights, "gradient": GradientOptions, "optimizer": TuneConfig,
-             "uncertainty": UncertaintyModel}
+_SECTIONS = {"weights": Weights, "gradient": GradientOptions, "optimizer": TuneConfig}
 
 
 def load_config(path) -> dict:
@@ -53,6 +66,12 @@ def load_config(path) -> dict:
             raise ValueError(f"{path}: not valid JSON ({exc})") from exc
     if not isinstance(cfg, dict):
         raise ValueError(f"{path}: the config must be an object")
+    if "uncertainty" in cfg:
+        u = cfg["uncertainty"]
+        if isinstance(u, str):
+            cfg["uncertainty"] = str((Path(path).parent / u).resolve())
+        elif not isinstance(u, dict):
+            raise ValueError(f"{path}: 'uncertainty' must be a file name or a table/object")
     bad = set(cfg) - _TOP
     if bad:
         raise ValueError(f"{path}: unknown config keys {sorted(bad)}; allowed {sorted(_TOP)}")
@@ -74,6 +93,16 @@ def _section(cfg, name, **override):
         if isinstance(v, list):
             d[k] = tuple(v)
     return _SECTIONS[name](**d)
+
+
+def uncertainty_of(cfg: dict, scenario):
+    """The config's uncertainty model (file, inline table or the scenario default)."""
+    u = cfg.get("uncertainty")
+    if u is None:
+        return default_uncertainty(scenario)
+    if isinstance(u, str):
+        return load_uncertainty(u, scenario)
+    return uncertainty_from_dict(u, scenario)
 
 
 def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, validate=64,
@@ -104,11 +133,13 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     weights = _section(cfg, "weights")
     gopts = _section(cfg, "gradient")
     ocfg = _section(cfg, "optimizer", steps=steps)
-    umodel = _section(cfg, "uncertainty")
+    unc = uncertainty_of(cfg, sc)
     par = parameterize(g0, free=cfg.get("free"))
-    ktrain, kval = jax.random.split(jax.random.PRNGKey(seed))
-    tr, va = sample(sc, ktrain, train, umodel), sample(sc, kval, validate, umodel)
+    key = jax.random.key(seed)
+    va = sample_realizations(unc, key, validate, sc)  # = vntsmc study --seed SEED
+    tr = sample_realizations(unc, jax.random.fold_in(key, 1), train, sc)
     pb = TuningProblem(sc, par, tr, va, weights=weights, gradient=gopts,
+                       measurement_noise=unc.has_measurement_noise,
                        train_horizon=float(cfg.get("train_horizon", 2.0)),
                        validate_horizon=float(cfg.get("validate_horizon", 4.0)))
     raw0 = to_raw(par)
@@ -145,14 +176,13 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     vb, _, mb = pb.objective(to_gains(par, base["raw"]))
     rows.append(metric_row("random search", vb, mb))
     # Figures.
-    nloop = sc.closed_loop(g0, horizon=pb.eval_loop.num_steps * sc.sampling_period,
-                           disturbance=sinusoidal_disturbance)
-    nom = nominal(sc)
-    x0 = PlantState(*nom.x0)
-    before = nloop(g0, nom.true_params, nom.model_params, x0, nom.disturbance_params)
-    after = nloop(res.gains, nom.true_params, nom.model_params, x0, nom.disturbance_params)
-    bloop = sc.closed_loop(g0, horizon=pb.eval_loop.num_steps * sc.sampling_period,
-                           disturbance=sinusoidal_disturbance, record_every=20)
+    vh = pb.eval_loop.num_steps * sc.sampling_period
+    nloop = study_loop(sc, g0, horizon=vh)
+    nom = take(nominal_realizations(sc, 1), 0)
+    before = nloop(g0, nom.true_params, nom.model_params, nom.x0, nom.disturbance_params)
+    after = nloop(res.gains, nom.true_params, nom.model_params, nom.x0, nom.disturbance_params)
+    bloop = study_loop(sc, g0, horizon=vh, measurement_noise=unc.has_measurement_noise,
+                       record_every=20)
     sub = take(va, jnp.arange(min(validate, 32)))
     bands = {}
     for lab, g in (("paper gains", g0), ("tuned", res.gains)):
