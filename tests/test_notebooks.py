@@ -1,0 +1,92 @@
+"""The notebooks: committed without outputs, and each one executes top to bottom in quick mode.
+
+Every ``notebooks/*.ipynb`` is executed fresh (kernel ``python3``) with
+``VNTSMC_NOTEBOOK_QUICK=1`` from a temporary working directory; any cell error fails its
+test.  The notebooks run two at a time (each in its own kernel process), since they spend
+most of their time in single-threaded XLA compilation.  Committed notebooks must have no
+outputs, so no stale outputs can be committed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import re
+import time
+from pathlib import Path
+
+import pytest
+
+NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
+NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
+QUICK_VARIABLE = "VNTSMC_NOTEBOOK_QUICK"
+PARALLEL = 2
+CELL_TIMEOUT_S = 300
+
+
+def _read(path):
+    nbformat = pytest.importorskip("nbformat", reason="nbformat is not installed (test extra)")
+    return nbformat.read(path, as_version=4)
+
+
+def test_notebooks_exist():
+    names = [p.name for p in NOTEBOOKS]
+    assert "01_reproduce_the_paper.ipynb" in names, names
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_committed_notebook_has_no_outputs(path):
+    nb = _read(path)
+    dirty = [i for i, c in enumerate(nb.cells) if c.cell_type == "code"
+             and (c.get("outputs") or c.get("execution_count") is not None)]
+    assert not dirty, (f"{path.name}: cells {dirty} have outputs or execution counts; clear "
+                       f"them (jupyter nbconvert --clear-output --inplace {path.name})")
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_documents_and_reads_the_quick_variable(path):
+    nb = _read(path)
+    first = nb.cells[0]
+    assert first.cell_type == "markdown" and QUICK_VARIABLE in first.source, (
+        f"{path.name}: the first cell must document {QUICK_VARIABLE}")
+    code = "\n".join(c.source for c in nb.cells if c.cell_type == "code")
+    assert f'os.environ.get("{QUICK_VARIABLE}")' in code, f"{path.name} does not read it"
+
+
+async def _execute_all(paths, workdir: Path, env: dict) -> dict:
+    from nbclient import NotebookClient
+    from nbclient.exceptions import CellExecutionError, CellTimeoutError
+
+    gate = asyncio.Semaphore(PARALLEL)
+
+    async def one(path):
+        async with gate:
+            cwd = workdir / path.stem
+            cwd.mkdir()
+            nb = _read(path)
+            client = NotebookClient(nb, kernel_name="python3", timeout=CELL_TIMEOUT_S,
+                                    resources={"metadata": {"path": str(cwd)}})
+            t0 = time.perf_counter()
+            try:
+                await client.async_execute(env=env)
+                error = None
+            except (CellExecutionError, CellTimeoutError) as exc:
+                error = re.sub(r"\x1b\[[0-9;]*m", "", str(exc))  # drop ANSI colours
+            return path.name, error, time.perf_counter() - t0
+
+    results = await asyncio.gather(*(one(p) for p in paths))
+    return {name: (error, seconds) for name, error, seconds in results}
+
+
+@pytest.fixture(scope="module")
+def executed(tmp_path_factory):
+    pytest.importorskip("nbclient", reason="nbclient is not installed (pip install -e '.[test]')")
+    pytest.importorskip("ipykernel", reason="ipykernel is not installed (pip install -e '.[test]')")
+    env = dict(os.environ, **{QUICK_VARIABLE: "1", "JAX_NUMPY_RANK_PROMOTION": "raise"})
+    return asyncio.run(_execute_all(NOTEBOOKS, tmp_path_factory.mktemp("notebooks"), env))
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_executes_in_quick_mode(path, executed):
+    error, seconds = executed[path.name]
+    assert error is None, f"{path.name} failed after {seconds:.1f} s:\n{error}"
