@@ -128,3 +128,14 @@ def test_no_recompile_after_first_iteration(small_problem):
                TuneConfig(steps=3, validate_every=1, patience=0), progress=False)
     assert res.compiles == 1
     assert len(res.history["loss"]) == 3
+
+
+def test_budget_stop_validates_the_last_iterate():
+    # Zero budget: one iteration, then stop; that iterate is validated (validate_every=2
+    # would otherwise skip it) and, on this convex quadratic, it beats the start.
+    res = tune(Quadratic(), to_raw(Quadratic().par), CFG._replace(budget_seconds=0.0),
+               progress=False)
+    assert res.history["iteration"] == [1]
+    assert res.history["val_iteration"] == [0, 1]
+    assert res.history["val_loss"][1] < res.history["val_loss"][0]
+    assert res.best_validation == res.history["val_loss"][1]

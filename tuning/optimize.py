@@ -44,7 +44,7 @@ class TuneConfig(NamedTuple):
     validate_every: int = 5
     patience: int = 4  # validations without improvement before stopping (0: never stop)
     checkpoint_every: int = 5
-    budget_seconds: float = math.inf  # wall-clock budget of the loop
+    budget_seconds: float = math.inf  # wall-clock budget of the loop (last θ validated)
 
 
 class TuneResult(NamedTuple):
@@ -180,7 +180,8 @@ def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path
             hist["skipped"].append(0 if ok else 1)
             hist["wall"].append(wall0 + time.time() - t0)
             val = None
-            last = i + 1 == cfg.steps
+            out_of_time = wall0 + time.time() - t0 > cfg.budget_seconds
+            last = i + 1 == cfg.steps or out_of_time
             if (i + 1) % cfg.validate_every == 0 or last:
                 val = validate(i + 1)
             if (i + 1) % cfg.checkpoint_every == 0 or last:
@@ -191,7 +192,7 @@ def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path
                 callback(i + 1, {"loss": loss, "terms": terms, "ok": ok})
             if cfg.patience and stale >= cfg.patience:
                 break
-            if wall0 + time.time() - t0 > cfg.budget_seconds:
+            if out_of_time:
                 break
     except KeyboardInterrupt:
         interrupted = True

@@ -70,15 +70,26 @@ def write_figures(out, history, *, nominal_before, nominal_after, bands) -> None
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.2))
     it = history["iteration"]
-    ax.semilogy(it, [np.nan if v is None else v for v in history["loss"]], label="training")
+    nan = lambda xs: [np.nan if v is None else v for v in xs]  # noqa: E731
+    ax.semilogy(it, nan(history["loss"]), label="training")
     ax.semilogy(history["val_iteration"], history["val_loss"], "o-", label="validation")
-    ax.set_xlabel("iteration")
+    ax.set_xlabel("Adam iteration")
     ax.set_ylabel("objective")
-    ax.set_title("Loss curves (after the boundary-layer continuation)")
+    ax.set_title("Adam after the ς widening")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
+    bx.semilogy(history["wall"], nan(history["loss"]), label="Adam (training batch)")
+    base = history.get("baseline")
+    if base:
+        bx.step(base["wall"], base["train"], where="post",
+                label="random search, best so far (training batch)")
+    bx.set_xlabel("wall time of the stage [s] (compilation included)")
+    bx.set_ylabel("training objective")
+    bx.set_title("Gradient vs random search at equal time")
+    bx.grid(True, which="both", alpha=0.3)
+    bx.legend(fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "loss_curves.png", dpi=120)
     plt.close(fig)
@@ -87,8 +98,10 @@ def write_figures(out, history, *, nominal_before, nominal_after, bands) -> None
     for j in range(2):
         for tr, lab in ((nominal_before, "paper gains"), (nominal_after, "tuned")):
             t = np.asarray(tr.t)
-            axs[0, j].plot(t, np.asarray(tr.e)[:, j], label=lab, lw=0.8)
-            axs[1, j].plot(t, np.asarray(tr.u)[:, j], label=lab, lw=0.6)
+            before = lab == "paper gains"
+            style = {"lw": 0.6, "alpha": 0.6} if before else {"lw": 1.4, "zorder": 3}
+            axs[0, j].plot(t, np.asarray(tr.e)[:, j], label=lab, **style)
+            axs[1, j].plot(t, np.asarray(tr.u)[:, j], label=lab, **style)
         axs[0, j].set_ylim(-0.6, 0.6)
         axs[0, j].set_title(f"joint {j + 1} tracking error [rad] (clipped view)")
         axs[1, j].set_title(f"joint {j + 1} torque [N·m]")

@@ -43,7 +43,11 @@ from .parameterization import parameterize, to_gains, to_raw
 from .problem import GradientOptions, TuningProblem, take
 from .report import metric_row, trajectories, write_figures, write_report
 
-__all__ = ["load_config", "run_tuning"]
+__all__ = ["DEFAULT_BUDGET", "load_config", "run_tuning", "uncertainty_of"]
+
+#: Default tuning budget [s]: 100 s gradient stage + 100 s baseline, so that the whole
+#: default job (with validation and figures) stays well under 5 minutes on 2 CPU cores.
+DEFAULT_BUDGET = 200.0
 
 _TOP = {"train_horizon", "validate_horizon", "weights", "gradient", "optimizer", "uncertainty",
         "free", "continuation"}
@@ -106,13 +110,20 @@ def uncertainty_of(cfg: dict, scenario):
 
 
 def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, validate=64,
-               steps=40, budget_seconds=None, seed=0, out="results/tune", resume=False,
+               steps=40, budget_seconds=DEFAULT_BUDGET, seed=0, out="results/tune", resume=False,
                plant="arm", progress=True) -> dict:
     """Run the whole job and write ``tuned_gains.json``, ``history.json``, ``report.md``, figures.
+
+    ``budget_seconds`` is the tuning budget: half goes to the gradient stage (ς widening,
+    then Adam, compilation included; it stops early after ``steps`` iterations or on
+    patience), and the random-search baseline then gets exactly the wall time the
+    gradient stage used.  Validation of the table and the figures come on top (about
+    30-60 s here).  ``None``: no budget.
 
     Returns a summary dict (also written to ``summary.json``).
     """
     t_start = time.time()
+    cpu_start = time.process_time()
     cfg = load_config(config)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -150,7 +161,9 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
         if progress:
             print("boundary-layer continuation (gradients overflow in the chattering regime):")
         raw0, scores = continuation(pb, raw0, progress=progress)
-    budget = math.inf if budget_seconds is None else float(budget_seconds)
+    budget = math.inf if budget_seconds is None else float(budget_seconds) / 2
+    if not budget > 0:
+        raise ValueError(f"--budget-seconds must be > 0, got {budget_seconds}")
     ocfg = ocfg._replace(budget_seconds=min(ocfg.budget_seconds, budget - (time.time() - t0)))
     if progress:
         print(f"Adam on {train} training realizations, validating on {validate}:")
@@ -166,6 +179,8 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     base = random_search(pb, to_raw(par), grad_wall, seed=seed + 1, progress=progress)
     save_gains(to_gains(par, base["raw"]), out / "baseline_gains.json")
     # Validation table.
+    if progress:
+        print(f"validation table on {validate} realizations ...", flush=True)
     rows = []
     for name in ("NTSMC1", "NTSMC2", "NTSMC3", "AVNTSMC"):
         if name in sc.gains:
@@ -176,6 +191,8 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     vb, _, mb = pb.objective(to_gains(par, base["raw"]))
     rows.append(metric_row("random search", vb, mb))
     # Figures.
+    if progress:
+        print("figures ...", flush=True)
     vh = pb.eval_loop.num_steps * sc.sampling_period
     nloop = study_loop(sc, g0, horizon=vh)
     nom = take(nominal_realizations(sc, 1), 0)
@@ -194,6 +211,7 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     (out / "history.json").write_text(json.dumps(hist, indent=1))
     write_figures(out, hist, nominal_before=before, nominal_after=after, bands=bands)
     wall = time.time() - t_start
+    cpu = time.process_time() - cpu_start
     comparison = {"gradient_wall": grad_wall, "gradient_validation": res.best_validation,
                   "baseline_wall": base["wall"], "baseline_validation": base["validation"],
                   "baseline_evaluations": base["evaluations"]}
@@ -203,10 +221,10 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     write_report(out / "report.md", initial=g0, tuned=res.gains, rows=rows,
                  comparison=comparison, config=conf, wall=wall)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    summary = {"rows": rows, "comparison": comparison, "wall_seconds": wall,
+    summary = {"rows": rows, "comparison": comparison, "wall_seconds": wall, "cpu_seconds": cpu,
                "peak_rss_mb": peak, "skipped": res.skipped, "compiles": res.compiles}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     if progress:
-        print(f"wrote {out}/tuned_gains.json, history.json, report.md, figures "
-              f"({wall:.0f} s, peak RSS {peak:.0f} MB)")
+        print(f"wrote {out}/tuned_gains.json, history.json, report.md, figures")
+        print(f"total wall time {wall:.0f} s (CPU {cpu:.0f} s), peak RSS {peak:.0f} MB")
     return summary

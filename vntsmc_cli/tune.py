@@ -12,8 +12,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--train", type=int, default=16, help="training realizations")
     p.add_argument("--validate", type=int, default=64, help="validation realizations")
     p.add_argument("--steps", type=int, default=40, help="optimizer iterations")
-    p.add_argument("--budget-seconds", type=float, default=None,
-                   help="wall-clock budget of the gradient stage")
+    p.add_argument("--budget-seconds", type=float, default=200.0,
+                   help="tuning budget [s]: half for the gradient stage, the same wall time "
+                        "for the random-search baseline (default 200; validation and "
+                        "figures add ~30-60 s)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="results/tune")
     p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.json")
