@@ -18,10 +18,10 @@ from vntsmc_jax import default_uncertainty, get_scenario, load_gains, paper, sam
 class Quadratic:
     """A fake problem: L(θ) = Σ (θ - θ*)², with NaN injected at chosen calls."""
 
-    def __init__(self, nan_calls=()):
+    def __init__(self, nan_calls=(), jump_calls=()):
         self.par = parameterize(paper.GAINS["AVNTSMC"])
         self.target = {k: v + 1.0 for k, v in to_raw(self.par).items()}
-        self.calls, self.nan_calls = 0, set(nan_calls)
+        self.calls, self.nan_calls, self.jump_calls = 0, set(nan_calls), set(jump_calls)
 
         def vg(raw):
             loss = sum(jnp.sum((raw[k] - self.target[k]) ** 2) for k in raw)
@@ -35,6 +35,8 @@ class Quadratic:
         loss, grad = self._vg(raw)
         if self.calls in self.nan_calls:
             grad = {k: v * jnp.nan for k, v in grad.items()}
+        if self.calls in self.jump_calls:
+            loss = 10.0 * loss + 1.0  # a cliff in the training loss only
         return StepValue(loss, {"tracking": loss}, grad, jnp.asarray(1))
 
     def raw_objective(self, raw):
@@ -139,3 +141,22 @@ def test_budget_stop_validates_the_last_iterate():
     assert res.history["val_iteration"] == [0, 1]
     assert res.history["val_loss"][1] < res.history["val_loss"][0]
     assert res.best_validation == res.history["val_loss"][1]
+
+
+def test_step_after_a_loss_jump_is_undone_and_halved(tmp_path):
+    from tuning.parameterization import raw_from_json
+
+    clean = Quadratic()
+    cfg = CFG._replace(steps=2, validate_every=1, checkpoint_every=1)
+    tune(clean, to_raw(clean.par), cfg._replace(steps=1), out=tmp_path / "a", progress=False)
+    tune(Quadratic(), to_raw(clean.par), cfg, out=tmp_path / "b", progress=False)
+    raw1 = raw_from_json(clean.par, json.loads((tmp_path / "a/checkpoint.json").read_text())["raw"])
+    raw2 = raw_from_json(clean.par, json.loads((tmp_path / "b/checkpoint.json").read_text())["raw"])
+    prob = Quadratic(jump_calls={3})
+    res = tune(prob, to_raw(prob.par), cfg._replace(steps=3), out=tmp_path / "c", progress=False)
+    assert res.history["rejected"] == [0, 0, 1]
+    got = raw_from_json(prob.par, json.loads((tmp_path / "c/checkpoint.json").read_text())["raw"])
+    # Back to θ_1, then half of the same Adam update θ_2 - θ_1.
+    for k in raw1:
+        mid = 0.5 * (np.asarray(raw1[k]) + np.asarray(raw2[k]))
+        np.testing.assert_allclose(np.asarray(got[k]), mid, rtol=1e-12)

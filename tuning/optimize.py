@@ -2,7 +2,12 @@
 
 Per iteration: ``(loss, g) = problem.value_and_grad(θ)`` (one compiled function, fixed
 shapes: it never recompiles after the first iteration); a non-finite loss or gradient
-is logged and the update is skipped; otherwise ``θ ← θ + adam(clip(g))``.  Every
+is logged and the update is skipped; otherwise ``θ ← θ + s · adam(clip(g))``.  The
+closed-loop objective has cliffs (a step can push some realizations out of tracking;
+measured: training loss 13 → 67 in two Adam steps, then a plateau), so a step after
+which the training loss exceeds ``reject_factor`` × the previous loss is undone: θ
+and the Adam state return to the previous point and the same gradient is applied
+with ``s ← reject_shrink · s`` (no extra simulation).  Every
 ``validate_every`` iterations the validation objective is computed; the best θ by
 validation loss is kept, and training stops early after ``patience`` validations
 without improvement.  A checkpoint (JSON, never pickle: θ, the optimizer state's
@@ -45,6 +50,9 @@ class TuneConfig(NamedTuple):
     patience: int = 4  # validations without improvement before stopping (0: never stop)
     checkpoint_every: int = 5
     budget_seconds: float = math.inf  # wall-clock budget of the loop (last θ validated)
+    reject_factor: float = 1.3  # a step that raises the training loss above this x the
+    #                             previous one is undone and retried shorter (0: off)
+    reject_shrink: float = 0.5  # step-length factor after each undone step
 
 
 class TuneResult(NamedTuple):
@@ -120,6 +128,7 @@ def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path
     hist: dict = {"iteration": [], "loss": [], "kept": [], "skipped": [], "wall": [],
                   "val_iteration": [], "val_loss": [], "val_wall": []}
     best_raw, best_val, start, stale, wall0 = dict(raw), math.inf, 0, 0, 0.0
+    scale, prev = 1.0, None  # step-length factor; (θ, Adam state, gradient, loss) last accepted
     if resume:
         if out is None or not (out / CHECKPOINT).exists():
             raise FileNotFoundError(f"no checkpoint to resume from in {out}")
@@ -129,6 +138,11 @@ def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path
         state = _state_from_json(state, ck["opt_state"])
         best_val, start, stale = float(ck["best_validation"]), int(ck["iteration"]), ck["stale"]
         hist, wall0 = ck["history"], float(ck["wall"])
+        scale = float(ck.get("scale", 1.0))
+        if ck.get("prev") is not None:
+            p = ck["prev"]
+            prev = (raw_from_json(problem.par, p["raw"]), _state_from_json(state, p["state"]),
+                    raw_from_json(problem.par, p["grad"]), float(p["loss"]))
 
     def save_checkpoint(i):
         if out is None:
@@ -137,10 +151,18 @@ def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path
         ck = {"iteration": i, "raw": raw_to_json(raw), "best_raw": raw_to_json(best_raw),
               "best_validation": best_val if math.isfinite(best_val) else 1e300,
               "stale": stale, "opt_state": _state_to_json(state), "history": hist,
+              "scale": scale,
+              "prev": None if prev is None else {
+                  "raw": raw_to_json(prev[0]), "state": _state_to_json(prev[1]),
+                  "grad": raw_to_json(prev[2]), "loss": prev[3]},
               "wall": wall0 + time.time() - t0}
         tmp = out / (CHECKPOINT + ".tmp")
         tmp.write_text(json.dumps(ck))
         tmp.replace(out / CHECKPOINT)
+
+    def step(r, st, g, s):
+        upd, st = opt.update(g, st, r)
+        return optax.apply_updates(r, jax.tree_util.tree_map(lambda u: s * u, upd)), st
 
     def validate(i):
         nonlocal best_raw, best_val, stale
@@ -158,6 +180,7 @@ def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path
 
     t0 = time.time()
     interrupted, skipped = False, int(sum(hist["skipped"])) if hist["skipped"] else 0
+    hist.setdefault("rejected", [])
     try:
         if start == 0:
             validate(0)
@@ -165,9 +188,17 @@ def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path
             sv = problem.value_and_grad(raw)
             loss = float(sv.loss)
             ok = math.isfinite(loss) and _finite(sv.grad)
-            if ok:
-                upd, state = opt.update(sv.grad, state, raw)
-                raw = optax.apply_updates(raw, upd)
+            rejected = bool(ok and cfg.reject_factor and prev is not None
+                            and loss > cfg.reject_factor * prev[3])
+            if rejected:
+                scale *= cfg.reject_shrink
+                raw, state = step(prev[0], prev[1], prev[2], scale)
+                sys.stderr.write(f"\niteration {i + 1}: training loss {loss:.4g} > "
+                                 f"{cfg.reject_factor:g} x {prev[3]:.4g}: step undone, "
+                                 f"step length x{scale:g}\n")
+            elif ok:
+                prev = (raw, state, sv.grad, loss)
+                raw, state = step(raw, state, sv.grad, scale)
             else:
                 skipped += 1
                 sys.stderr.write(f"\niteration {i + 1}: non-finite loss or gradient, skipped\n")
@@ -178,6 +209,7 @@ def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path
                 hist.setdefault(k, []).append(v if math.isfinite(v) else None)
             hist["kept"].append(int(sv.kept))
             hist["skipped"].append(0 if ok else 1)
+            hist["rejected"].append(int(rejected))
             hist["wall"].append(wall0 + time.time() - t0)
             val = None
             out_of_time = wall0 + time.time() - t0 > cfg.budget_seconds
