@@ -7,11 +7,10 @@ by perturbing the initial angles by 1e-13 and seeing when q moves by 1e-9.
 
 import numpy as np
 import pytest
+import reference_numpy as ref
 
 from vntsmc_jax import paper
 from vntsmc_jax.plants import two_link_arm
-
-import reference_numpy as ref
 
 TOL = 1e-9
 

@@ -30,7 +30,7 @@ def _abs_pow_exact(x, a):
     return jnp.where(nonzero, safe**a, jnp.zeros_like(ax))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _smoothed(eps: float):
     @jax.custom_jvp
     def f(x, a):
