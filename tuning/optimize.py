@@ -43,14 +43,14 @@ class TuneConfig(NamedTuple):
     """Optimizer loop settings."""
 
     steps: int = 40  # maximum iterations
-    learning_rate: float = 0.1  # Adam step in θ (log-gain) units
+    learning_rate: float = 0.02  # Adam step in θ (log-gain) units (0.1 measured unstable)
     schedule: str = "cosine"  # "constant" or "cosine" (decay to 10% over `steps`)
     clip: float = 1.0  # global-norm gradient clip
     validate_every: int = 5
     patience: int = 4  # validations without improvement before stopping (0: never stop)
     checkpoint_every: int = 5
     budget_seconds: float = math.inf  # wall-clock budget of the loop (last θ validated)
-    reject_factor: float = 1.3  # a step that raises the training loss above this x the
+    reject_factor: float = 1.05  # a step that raises the training loss above this x the
     #                             previous one is undone and retried shorter (0: off)
     reject_shrink: float = 0.5  # step-length factor after each undone step
 
