@@ -54,8 +54,11 @@ def write_report(path, *, initial, tuned, rows, comparison, config, wall) -> Non
     c = comparison
     lines += ["", "## Gradient vs gradient-free baseline at equal wall time", "",
               f"Gradient tuner: {c['gradient_wall']:.0f} s, validation objective "
-              f"{c['gradient_validation']:.4g}.  Random search ({c['baseline_evaluations']} "
-              f"evaluations in {c['baseline_wall']:.0f} s, same start, same objective): "
+              f"{c['gradient_validation']:.4g} (after the ς widening alone, before Adam: "
+              f"{c.get('widened_validation', float('nan')):.4g}).  "
+              f"Random search ({c['baseline_evaluations']} "
+              f"evaluations in {c['baseline_wall']:.0f} s from the paper's gains, no ς "
+              "widening, same objective): "
               f"validation objective {c['baseline_validation']:.4g}.", "",
               "Figures: `loss_curves.png`, `nominal_before_after.png`, `validation_bands.png`.",
               ""]

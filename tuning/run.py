@@ -212,7 +212,9 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     write_figures(out, hist, nominal_before=before, nominal_after=after, bands=bands)
     wall = time.time() - t_start
     cpu = time.process_time() - cpu_start
+    vl = res.history.get("val_loss") or [math.nan]
     comparison = {"gradient_wall": grad_wall, "gradient_validation": res.best_validation,
+                  "widened_validation": vl[0],
                   "baseline_wall": base["wall"], "baseline_validation": base["validation"],
                   "baseline_evaluations": base["evaluations"]}
     conf = {"plant": plant, "train": train, "validate": validate, "seed": seed,
