@@ -82,7 +82,7 @@ def plot_metric_boxes(metrics: dict, path: Path, info: dict) -> Path:
                 labels.append(f"{name}\nj{i + 1}")
         ax.boxplot(data, tick_labels=labels, showfliers=True, flierprops={"markersize": 2})
         ax.set_title(label, fontsize=10)
-        ax.tick_params(axis="x", labelsize=7)
+        ax.tick_params(axis="x", labelsize=7, labelrotation=45)
         ax.grid(alpha=0.3, axis="y")
         if log:
             ax.set_yscale("log")
