@@ -83,7 +83,10 @@ def executed(tmp_path_factory):
     pytest.importorskip("nbclient", reason="nbclient is not installed (pip install -e '.[test]')")
     pytest.importorskip("ipykernel", reason="ipykernel is not installed (pip install -e '.[test]')")
     env = dict(os.environ, **{QUICK_VARIABLE: "1", "JAX_NUMPY_RANK_PROMOTION": "raise"})
-    return asyncio.run(_execute_all(NOTEBOOKS, tmp_path_factory.mktemp("notebooks"), env))
+    results = asyncio.run(_execute_all(NOTEBOOKS, tmp_path_factory.mktemp("notebooks"), env))
+    print("\nnotebook execution (quick mode): "
+          + ", ".join(f"{name} {seconds:.0f} s" for name, (_, seconds) in results.items()))
+    return results
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
