@@ -364,6 +364,12 @@ def default_uncertainty(scenario) -> Uncertainty:
     ±0.2 rad/s uniform, a sinusoidal disturbance torque (amplitude ``U(0, [2, 1])`` N·m,
     0.5-5 Hz), band-limited noise torque (σ = [0.5, 0.2] N·m, 20 Hz), no measurement noise.
 
+    ``"spacecraft"``: principal inertia ±10 % uniform (one factor per axis), products of
+    inertia and the constant body torque ±50 %, attitude σ ±0.02 and rates ±0.01 rad/s
+    uniform, a slow sinusoidal torque (amplitude ``U(0, [0.05, 0.02, 0.01])`` N·m,
+    0.01-0.1 Hz), band-limited noise torque (σ = [0.005, 0.002, 0.001] N·m, 1 Hz) and
+    star-tracker/gyro-level measurement noise (σ 1e-5 on σ and on ω).
+
     Any other scenario: ±10 % uniform on every true-params field, ±0.05 on ``x1`` and no
     disturbance (register a better default with :data:`DEFAULTS`).
 
@@ -394,8 +400,23 @@ def _arm_default(scenario) -> Uncertainty:
     )
 
 
+def _spacecraft_default(scenario) -> Uncertainty:
+    del scenario
+    return Uncertainty(
+        true_params=(ParamSpread("inertia", 0.1, independent=True),
+                     ParamSpread("products", 0.5, independent=True),
+                     ParamSpread("bias_torque", 0.5, independent=True)),
+        x1_spread=(0.02, 0.02, 0.02),
+        x2_spread=(0.01, 0.01, 0.01),
+        sinusoid=Sinusoid((0.05, 0.02, 0.01), (0.01, 0.1), 1),
+        noise=Noise((0.005, 0.002, 0.001), 1.0, 8),
+        x1_std=(1e-5, 1e-5, 1e-5),
+        x2_std=(1e-5, 1e-5, 1e-5),
+    )
+
+
 #: scenario name -> ``scenario -> Uncertainty``, the per-scenario defaults.
-DEFAULTS = {"arm": _arm_default}
+DEFAULTS = {"arm": _arm_default, "spacecraft": _spacecraft_default}
 
 
 # -- validation and files ---------------------------------------------------------------------
