@@ -18,9 +18,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="gains JSON file (public format, repeatable); named by its file stem")
     p.add_argument("--realizations", type=int, default=1024, metavar="N")
     p.add_argument("--seed", type=int, default=0, metavar="S")
-    p.add_argument("--horizon", type=float, default=4.0, metavar="SECONDS")
-    p.add_argument("--settle-time", type=float, default=1.5, metavar="SECONDS",
-                   help="start of the settled window of the *_settled metrics (default 1.5)")
+    p.add_argument("--horizon", type=float, default=None, metavar="SECONDS",
+                   help="simulated seconds (default: 4 for the arm, the scenario's horizon "
+                        "otherwise, e.g. 30 for the spacecraft)")
+    p.add_argument("--settle-time", type=float, default=None, metavar="SECONDS",
+                   help="start of the settled window of the *_settled metrics (default: 1.5 "
+                        "for the arm, half the horizon otherwise)")
     p.add_argument("--tolerance", type=float, default=0.01,
                    help="error band of the settle time (default 0.01)")
     p.add_argument("--out", default="results/study", metavar="DIR")
@@ -37,6 +40,10 @@ def run(args) -> int:
     if args.realizations < 1:
         raise ValueError("--realizations must be >= 1")
     sc = vj.get_scenario(args.plant)
+    if args.horizon is None:
+        args.horizon = 4.0 if sc.name == "arm" else float(sc.horizon)
+    if args.settle_time is None:
+        args.settle_time = 1.5 if sc.name == "arm" else args.horizon / 2
     unc = (vj.load_uncertainty(args.config, sc) if args.config else vj.default_uncertainty(sc))
     controllers = {}
     for name in args.controller or ([] if args.gains else list(sc.gains)):

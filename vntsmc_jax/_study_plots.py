@@ -34,7 +34,10 @@ def plot_bands(bands: dict, out: Path, info: dict) -> list[Path]:
     """Median and 5-95 % bands of |e_i(t)| (log scale) and u_i(t) per joint and controller."""
     plt = _plt()
     paths = []
-    for key, label, fname, log in (("abs_error", "|tracking error| [rad]", "error_bands.png", True),
+    arm = info.get("scenario", "arm") == "arm"
+    dof = "joint" if arm else "DOF"
+    err_label = "|tracking error| [rad]" if arm else "|tracking error of x1|"
+    for key, label, fname, log in (("abs_error", err_label, "error_bands.png", True),
                                    ("u", "torque [N·m]", "torque_bands.png", False)):
         n = next(iter(bands.values()))[key].shape[-1]
         fig, axes = plt.subplots(n, 1, figsize=(10, 3.2 * n), sharex=True, squeeze=False)
@@ -49,7 +52,7 @@ def plot_bands(bands: dict, out: Path, info: dict) -> list[Path]:
                 ax.plot(b["t"], med[:, i], color=color, lw=1.2, label=f"{name} (median, 5-95 %)")
         for i in range(n):
             ax = axes[i, 0]
-            ax.set_ylabel(f"joint {i + 1}: {label}")
+            ax.set_ylabel(f"{dof} {i + 1}: {label}")
             ax.grid(alpha=0.3)
             if log:
                 ax.set_yscale("log")
