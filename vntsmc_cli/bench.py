@@ -17,16 +17,44 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="print one JSON object per configuration (and nothing else on stdout)")
     p.add_argument("--out", default="results/bench", metavar="DIR",
                    help="where bench.json is written (default results/bench)")
+    p.add_argument("--host-devices", type=int, default=None, metavar="N",
+                   help="split the CPU into N XLA host devices so the sharded batch runs on "
+                        "N cores (default: the number of CPU cores; 1 = one device)")
+
+
+def use_host_devices(count: int | None = None) -> None:
+    """Ask XLA for ``count`` CPU devices (default ``os.cpu_count()``), for this process only.
+
+    The benchmark shards its batch over ``jax.devices()``; on a CPU-only host XLA
+    otherwise exposes one device and runs the scan on one core.  The flag only takes
+    effect before JAX creates its CPU backend, and a value already in ``XLA_FLAGS`` wins.
+    """
+    import os
+    import sys
+
+    count = (os.cpu_count() or 1) if count is None else count
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags:
+        return
+    xb = sys.modules.get("jax._src.xla_bridge")
+    if xb is not None and getattr(xb, "_backends", None):
+        print("note: JAX is already initialized; --host-devices has no effect", file=sys.stderr)
+        return
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={count}".strip()
 
 
 def run(args) -> int:
     import sys
     from pathlib import Path
 
-    from vntsmc_jax.bench import run_benchmark
-
     if any(b < 1 for b in args.batch):
         raise ValueError("--batch sizes must be >= 1")
+    if args.host_devices is not None and args.host_devices < 1:
+        raise ValueError("--host-devices must be >= 1")
+    use_host_devices(args.host_devices)
+
+    from vntsmc_jax.bench import run_benchmark
+
     def log(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
@@ -41,7 +69,8 @@ def run(args) -> int:
         else:
             line = (f"batch {r['batch']:5d}: {r['forward_realization_steps_per_s'] / 1e6:7.3f} M "
                     f"realization-steps/s ({r['speedup_vs_numpy']:,.0f}x NumPy), forward "
-                    f"{r['forward_s']:.2f} s, compile {r['compile_s']:.1f} s")
+                    f"{r['forward_s']:.2f} s on {r['devices']} device(s), compile "
+                    f"{r['compile_s']:.1f} s")
             if "value_and_grad_s" in r:
                 mb = (r["grad_peak_bytes"] or 0) / 2**20
                 line += (f", value_and_grad {r['value_and_grad_s']:.2f} s "
