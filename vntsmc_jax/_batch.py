@@ -7,9 +7,13 @@ its carry (nothing is recorded per sample, so memory does not grow with the hori
 (:mod:`vntsmc_jax._sharding`).
 
 Time runs as two nested scans, ``N = q·m + r`` samples in ``q`` blocks of ``m ≈ √N``
-(plus a tail of ``r``), with each block under ``jax.checkpoint``: reverse-mode autodiff
-stores only the block-boundary carries and recomputes one block at a time, so gradient
-memory is ``O(B·(N/m + m))`` instead of ``O(B·N)``.
+(plus a tail of ``r``), with each block under ``jax.checkpoint`` and each sample inside a
+block under a second ``jax.checkpoint``: reverse-mode autodiff stores only the
+block-boundary carries, recomputes one block at a time storing only its per-sample
+carries, and re-derives one sample's intermediates at a time in the backward pass.
+Gradient memory is ``O(B·(N/m + m))`` carries instead of ``O(B·N)`` residuals; the time
+is about one forward pass more than a single-level checkpoint would need in FLOPs, but
+far less memory traffic, which dominates on CPU.
 """
 
 from __future__ import annotations
@@ -88,11 +92,17 @@ def run_metrics(loop: ClosedLoop, gains, true_params, model_params, x0, disturba
         alive = ~c.diverged
         return (c2, upd(a, k, e, rec.u, rec.u_raw, alive)), None
 
+    # Per-sample remat inside each block: the block's recomputation stores only the
+    # carry of each sample, and the backward pass re-derives one sample's intermediates
+    # at a time (far fewer stacked residual buffers than saving them all).  Both
+    # checkpoints sit inside scans, which already prevent CSE across iterations.
+    body = jax.checkpoint(one, prevent_cse=False)
+
     def run(state, start, length):
         ks = start + jnp.arange(length)
-        return jax.lax.scan(one, state, ks)[0]
+        return jax.lax.scan(body, state, ks)[0]
 
-    @jax.checkpoint
+    @partial(jax.checkpoint, prevent_cse=False)
     def block_fn(state, j):
         return run(state, j * m, m), None
 
