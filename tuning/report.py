@@ -7,7 +7,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-__all__ = ["metric_row", "write_figures", "write_report"]
+__all__ = ["comparison_lines", "metric_row", "write_figures", "write_report"]
 
 
 def metric_row(name: str, objective: float, m) -> dict:
@@ -52,17 +52,38 @@ def write_report(path, *, initial, tuned, rows, comparison, config, wall) -> Non
                      f"| {_fmt(r['max_err_p95'])} | {r['sat_frac']:.3f} | "
                      f"{r['diverged']}/{r['realizations']} |")
     c = comparison
-    lines += ["", "## Gradient vs gradient-free baseline at equal wall time", "",
-              f"Gradient tuner: {c['gradient_wall']:.0f} s, validation objective "
-              f"{c['gradient_validation']:.4g} (after the ς widening alone, before Adam: "
-              f"{c.get('widened_validation', float('nan')):.4g}).  "
-              f"Random search ({c['baseline_evaluations']} "
-              f"evaluations in {c['baseline_wall']:.0f} s from the paper's gains, no ς "
-              "widening, same objective): "
-              f"validation objective {c['baseline_validation']:.4g}.", "",
+    lines += ["", "## Gradient vs gradient-free baselines at equal wall time", ""]
+    lines += comparison_lines(c)
+    lines += ["",
               "Figures: `loss_curves.png`, `nominal_before_after.png`, `validation_bands.png`.",
               ""]
     Path(path).write_text("\n".join(lines))
+
+
+def comparison_lines(c: dict) -> list:
+    """Plain statements of the gradient-vs-baseline comparison (report and CLI)."""
+    wv = c.get("widened_validation", float("nan"))
+    out = [f"- Gradient tuner: ς widening ({c.get('widening_wall', float('nan')):.0f} s, "
+           f"forward only) then Adam ({c.get('adam_iterations', 0)} iterations, "
+           f"{c.get('adam_wall', float('nan')):.0f} s): validation objective "
+           f"{c['gradient_validation']:.4g}; after the widening alone {wv:.4g}."]
+    if "fair_baseline_validation" in c:
+        fv = c["fair_baseline_validation"]
+        out.append(f"- Fair baseline (same start as Adam: the widened gains; Adam's wall time): "
+                   f"random search, {c['fair_baseline_evaluations']} evaluations in "
+                   f"{c['fair_baseline_wall']:.0f} s: validation objective {fv:.4g}.")
+        gv = c["gradient_validation"]
+        if gv < fv:
+            out.append(f"- Adam beats the fair baseline: {gv:.4g} < {fv:.4g} "
+                       f"({100 * (fv - gv) / fv:.1f} % lower objective).")
+        else:
+            out.append(f"- Adam does NOT beat the fair baseline: {gv:.4g} >= {fv:.4g}; the "
+                       "gradient stage's gain comes from the forward-only widening.")
+    out.append(f"- Paper-start baseline (random search from the initial gains, no widening, "
+               f"the whole gradient stage's wall time): {c['baseline_evaluations']} evaluations "
+               f"in {c['baseline_wall']:.0f} s: validation objective "
+               f"{c['baseline_validation']:.4g}.")
+    return out
 
 
 def write_figures(out, history, *, nominal_before, nominal_after, bands) -> None:
@@ -83,12 +104,20 @@ def write_figures(out, history, *, nominal_before, nominal_after, bands) -> None
     ax.set_title("Adam after the ς widening")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    bx.semilogy(history["wall"], nan(history["loss"]), label="Adam (training batch)")
+    w0 = float(history.get("widening_wall", 0.0))
+    bx.semilogy(w0 + np.asarray(history["wall"]), nan(history["loss"]),
+                label="widening, then Adam (training batch)")
+    fair = history.get("fair_baseline")
+    if fair:
+        bx.step(w0 + np.asarray(fair["wall"]), fair["train"], where="post",
+                label="fair baseline: widening, then random search (best so far)")
     base = history.get("baseline")
     if base:
         bx.step(base["wall"], base["train"], where="post",
-                label="random search, best so far (training batch)")
-    bx.set_xlabel("wall time of the stage [s] (compilation included)")
+                label="paper-start baseline: random search only (best so far)")
+    if w0:
+        bx.axvline(w0, color="0.5", lw=0.8, ls=":")
+    bx.set_xlabel("wall time since the start [s] (compilation included; dotted: widening done)")
     bx.set_ylabel("training objective")
     bx.set_title("Gradient vs random search at equal time")
     bx.grid(True, which="both", alpha=0.3)

@@ -39,14 +39,22 @@ from vntsmc_jax.uncertainty import nominal_realizations, uncertainty_from_dict
 from .baseline import continuation, random_search
 from .objective import Weights
 from .optimize import TuneConfig, tune
-from .parameterization import parameterize, to_gains, to_raw
+from .parameterization import (
+    parameterize,
+    raw_from_json,
+    raw_to_json,
+    to_gains,
+    to_raw,
+)
 from .problem import GradientOptions, TuningProblem, take
-from .report import metric_row, trajectories, write_figures, write_report
+from .report import comparison_lines, metric_row, trajectories, write_figures, write_report
 
-__all__ = ["DEFAULT_BUDGET", "load_config", "run_tuning", "uncertainty_of"]
+__all__ = ["DEFAULT_BUDGET", "default_horizons", "load_config", "run_tuning", "uncertainty_of"]
 
-#: Default tuning budget [s]: 100 s gradient stage + 100 s baseline, so that the whole
-#: default job (with validation and figures) stays well under 5 minutes on 2 CPU cores.
+#: Default tuning budget [s]: a third for the gradient stage (widening + Adam), then the
+#: fair baseline (Adam's time) and the paper-start baseline (the whole stage's time), so
+#: that the whole default job (with validation and figures) stays under 5 minutes on 2
+#: CPU cores.
 DEFAULT_BUDGET = 200.0
 
 _TOP = {"train_horizon", "validate_horizon", "weights", "gradient", "optimizer", "uncertainty",
@@ -99,6 +107,29 @@ def _section(cfg, name, **override):
     return _SECTIONS[name](**d)
 
 
+def default_horizons(scenario, cfg: dict | None = None) -> tuple[float, float, float]:
+    """``(train_horizon, validate_horizon, settle_time)`` [s] of a tuning job.
+
+    Config values win.  Defaults: the arm 2 s / 4 s / 0.5 s (the paper's transient is
+    over in ~0.5 s); any other scenario half its horizon for training and validation
+    and a tenth of its horizon as settle time (the spacecraft: 15 s / 15 s / 3 s for a
+    30 s scenario that settles in ~10 s).
+
+    >>> from vntsmc_jax import get_scenario
+    >>> default_horizons(get_scenario("arm"))
+    (2.0, 4.0, 0.5)
+    """
+    cfg = cfg or {}
+    if scenario.name == "arm":
+        th, vh, st = 2.0, 4.0, 0.5
+    else:
+        T = float(scenario.horizon)
+        th, vh, st = T / 2, T / 2, T / 10
+    st = cfg.get("weights", {}).get("settle_time", st)
+    return (float(cfg.get("train_horizon", th)), float(cfg.get("validate_horizon", vh)),
+            float(st))
+
+
 def uncertainty_of(cfg: dict, scenario):
     """The config's uncertainty model (file, inline table or the scenario default)."""
     u = cfg.get("uncertainty")
@@ -114,11 +145,22 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
                plant="arm", progress=True) -> dict:
     """Run the whole job and write ``tuned_gains.json``, ``history.json``, ``report.md``, figures.
 
-    ``budget_seconds`` is the tuning budget: half goes to the gradient stage (ς widening,
-    then Adam, compilation included; it stops early after ``steps`` iterations or on
-    patience), and the random-search baseline then gets exactly the wall time the
-    gradient stage used.  Validation of the table and the figures come on top (about
-    30-60 s here).  ``None``: no budget.
+    ``budget_seconds`` is the tuning budget.  A third goes to the gradient stage (ς
+    widening, then Adam, compilation included; it stops early after ``steps`` iterations
+    or on patience).  Two random-search baselines follow, over the same parameterization
+    and training objective:
+
+    * the *fair* baseline starts where Adam starts (the widened gains) and gets Adam's
+      wall time: it tests whether the gradients pay off;
+    * the *paper-start* baseline starts from the initial gains and gets the whole
+      gradient stage's wall time (widening + Adam): it tests the whole pipeline.
+
+    Validation of the table and the figures come on top (about 30-60 s here).
+    ``None``: no budget.
+
+    Horizons (config ``train_horizon``, ``validate_horizon``) and the objective's settle
+    time (``weights.settle_time``) default to 2 s / 4 s / 0.5 s on the arm, and to half
+    the scenario's horizon for both / a tenth of it for other plants.
 
     Returns a summary dict (also written to ``summary.json``).
     """
@@ -141,7 +183,8 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
             raise ValueError(f"{init}: gains are not {controller} gains")
     if train < 1 or validate < 1 or steps < 0:
         raise ValueError("--train and --validate must be >= 1 and --steps >= 0")
-    weights = _section(cfg, "weights")
+    th, vh, settle = default_horizons(sc, cfg)
+    weights = _section(cfg, "weights", settle_time=settle)
     gopts = _section(cfg, "gradient")
     ocfg = _section(cfg, "optimizer", steps=steps)
     unc = uncertainty_of(cfg, sc)
@@ -151,31 +194,44 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     tr = sample_realizations(unc, jax.random.fold_in(key, 1), train, sc)
     pb = TuningProblem(sc, par, tr, va, weights=weights, gradient=gopts,
                        measurement_noise=unc.has_measurement_noise,
-                       train_horizon=float(cfg.get("train_horizon", 2.0)),
-                       validate_horizon=float(cfg.get("validate_horizon", 4.0)))
+                       train_horizon=th, validate_horizon=vh)
     raw0 = to_raw(par)
     # Stage 1 (forward only): leave the chattering regime where gradients overflow.
     t0 = time.time()
     scores = []
+    wide_file = out / "widened_raw.json"
     if cfg.get("continuation", True) and not resume:
         if progress:
             print("boundary-layer continuation (gradients overflow in the chattering regime):")
         raw0, scores = continuation(pb, raw0, progress=progress)
-    budget = math.inf if budget_seconds is None else float(budget_seconds) / 2
+        wide_file.write_text(json.dumps(raw_to_json(raw0)))
+    elif resume and wide_file.exists():
+        raw0 = raw_from_json(par, json.loads(wide_file.read_text()))
+    raw_wide = dict(raw0)
+    cont_wall = time.time() - t0
+    budget = math.inf if budget_seconds is None else float(budget_seconds) / 3
     if not budget > 0:
         raise ValueError(f"--budget-seconds must be > 0, got {budget_seconds}")
-    ocfg = ocfg._replace(budget_seconds=min(ocfg.budget_seconds, budget - (time.time() - t0)))
+    ocfg = ocfg._replace(budget_seconds=min(ocfg.budget_seconds, budget - cont_wall))
     if progress:
         print(f"Adam on {train} training realizations, validating on {validate}:")
     res = tune(pb, raw0, ocfg, out=out, resume=resume, progress=progress)
     grad_wall = time.time() - t0
+    adam_wall = grad_wall - cont_wall
     save_gains(res.gains, out / "tuned_gains.json")
     if res.interrupted:
         print(f"interrupted: best gains so far written to {out / 'tuned_gains.json'}")
         return {"interrupted": True}
-    # Baseline at equal wall time, from the same start.
+    # Fair baseline: the same start as Adam (after the widening), Adam's wall time.
     if progress:
-        print(f"random-search baseline, {grad_wall:.0f} s budget:")
+        print(f"fair baseline: random search from the widened gains, {adam_wall:.0f} s "
+              "(Adam's time):")
+    fair = random_search(pb, raw_wide, adam_wall, seed=seed + 2, progress=progress)
+    save_gains(to_gains(par, fair["raw"]), out / "fair_baseline_gains.json")
+    # Paper-start baseline: the initial gains, the whole gradient stage's time.
+    if progress:
+        print(f"paper-start baseline: random search from the initial gains, {grad_wall:.0f} s "
+              "(widening + Adam):")
     base = random_search(pb, to_raw(par), grad_wall, seed=seed + 1, progress=progress)
     save_gains(to_gains(par, base["raw"]), out / "baseline_gains.json")
     # Validation table.
@@ -186,10 +242,14 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
         if name in sc.gains:
             v, _, m = pb.objective(sc.gains[name])
             rows.append(metric_row(f"{name} (paper)", v, m))
+    v, _, m = pb.objective(to_gains(par, raw_wide))
+    rows.append(metric_row("widened ς only (stage 1, no Adam)", v, m))
     v, _, m = pb.objective(res.gains)
-    rows.append(metric_row(f"tuned {controller}", v, m))
-    vb, _, mb = pb.objective(to_gains(par, base["raw"]))
-    rows.append(metric_row("random search", vb, mb))
+    rows.append(metric_row(f"tuned {controller} (widening + Adam)", v, m))
+    v, _, m = pb.objective(to_gains(par, fair["raw"]))
+    rows.append(metric_row("fair baseline: widening + random search", v, m))
+    v, _, m = pb.objective(to_gains(par, base["raw"]))
+    rows.append(metric_row("paper-start baseline: random search only", v, m))
     # Figures.
     if progress:
         print("figures ...", flush=True)
@@ -208,13 +268,21 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     hist = dict(res.history)
     hist["continuation"] = [{"varsigma_factor": f, "train_objective": s} for f, s in scores]
     hist["baseline"] = base["history"]
+    hist["fair_baseline"] = fair["history"]
+    hist["widening_wall"] = cont_wall
     (out / "history.json").write_text(json.dumps(hist, indent=1))
     write_figures(out, hist, nominal_before=before, nominal_after=after, bands=bands)
     wall = time.time() - t_start
     cpu = time.process_time() - cpu_start
     vl = res.history.get("val_loss") or [math.nan]
     comparison = {"gradient_wall": grad_wall, "gradient_validation": res.best_validation,
+                  "widening_wall": cont_wall, "adam_wall": adam_wall,
+                  "adam_iterations": len(res.history["iteration"]),
                   "widened_validation": vl[0],
+                  "fair_baseline_wall": fair["wall"],
+                  "fair_baseline_validation": fair["validation"],
+                  "fair_baseline_evaluations": fair["evaluations"],
+                  "adam_beats_fair_baseline": bool(res.best_validation < fair["validation"]),
                   "baseline_wall": base["wall"], "baseline_validation": base["validation"],
                   "baseline_evaluations": base["evaluations"]}
     conf = {"plant": plant, "train": train, "validate": validate, "seed": seed,
@@ -227,6 +295,11 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
                "peak_rss_mb": peak, "skipped": res.skipped, "compiles": res.compiles}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     if progress:
+        print(f"validation objective on {validate} realizations "
+              "(lower is better; diverged runs counted):")
+        for r in rows:
+            print(f"  {r['name']:<45s} {r['objective']:9.4g}  diverged {r['diverged']}")
+        print("\n".join(comparison_lines(comparison)))
         print(f"wrote {out}/tuned_gains.json, history.json, report.md, figures")
         print(f"total wall time {wall:.0f} s (CPU {cpu:.0f} s), peak RSS {peak:.0f} MB")
     return summary
