@@ -13,13 +13,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--validate", type=int, default=64, help="validation realizations")
     p.add_argument("--steps", type=int, default=40, help="optimizer iterations")
     p.add_argument("--budget-seconds", type=float, default=200.0,
-                   help="tuning budget [s]: half for the gradient stage, the same wall time "
-                        "for the random-search baseline (default 200; validation and "
-                        "figures add ~30-60 s)")
+                   help="tuning budget [s]: a third for the gradient stage (ς widening + "
+                        "Adam), then random search from the widened gains for Adam's time "
+                        "(fair baseline) and from the initial gains for the whole stage's "
+                        "time (paper-start baseline); default 200; validation and figures "
+                        "add ~30-60 s")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="results/tune")
     p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.json")
-    p.add_argument("--plant", default="arm", help="registered scenario (default: arm)")
+    p.add_argument("--plant", default="arm",
+                   help="registered scenario (default: arm); horizons and settle time follow "
+                        "it (arm: 2 s train, 4 s validation, 0.5 s settle; others: half the "
+                        "scenario horizon, settle a tenth of it)")
 
 
 def run(args) -> int:
