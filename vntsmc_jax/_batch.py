@@ -136,11 +136,18 @@ def batch_metrics(loop: ClosedLoop, gains, realizations: Realizations,
     >>> grads = jax.grad(loss)(sc.gains["AVNTSMC"])
     """
 
-    def one(real):
-        return run_metrics(loop, gains, real.true_params, real.model_params, real.x0,
+    def one(g, real):
+        return run_metrics(loop, g, real.true_params, real.model_params, real.x0,
                            real.disturbance_params, real.measurement_params, config, block)
 
-    return jax.vmap(one)(realizations)
+    # The gains are broadcast to the batch before the vmap: in reverse mode each
+    # realization then accumulates its own gains cotangent through the scan and the sum
+    # over the batch happens once, at the end (with the shared gains as a vmap constant,
+    # every sample of the backward scan reduces over the batch, and a sharded batch
+    # all-reduces across devices at every sample).
+    num = jax.tree.leaves(realizations)[0].shape[0]
+    per_realization = jax.tree.map(lambda v: jnp.broadcast_to(v, (num,) + jnp.shape(v)), gains)
+    return jax.vmap(one)(per_realization, realizations)
 
 
 def batch_trajectories(loop: ClosedLoop, gains, realizations: Realizations) -> Trajectory:

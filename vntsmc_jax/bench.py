@@ -6,7 +6,14 @@ compilation), realization-steps per second, the same study by a plain NumPy loop
 realization at a time, :func:`numpy_rollout`) and the ratio, and ``value_and_grad`` of a
 batched loss (mean settled RMS error) w.r.t. the gains: its time, its ratio to the
 forward time and its peak memory (XLA's buffer assignment: arguments + outputs +
-temporaries; the checkpointed nested scan keeps it ``O(B·(N/m + m))``).
+temporaries; the two-level checkpoint of :mod:`vntsmc_jax._batch` keeps it
+``O(B·(N/m + m))`` carries).
+
+The batch is sharded over ``jax.devices()`` (:func:`~vntsmc_jax.shard_batch`); on a
+CPU host ``vntsmc bench`` asks XLA for one host device per core
+(``--xla_force_host_platform_device_count``, set for the bench process only), so the
+scan runs on every core, while the NumPy loop runs on one.  ``devices`` in the result
+says how many were used.
 
 Realizations: the paper's arm, AVNTSMC, ``true_params`` of the default uncertainty
 model and its initial-state spread (no disturbance, no measurement noise, so the NumPy
