@@ -2,8 +2,9 @@
 
 Every ``notebooks/*.ipynb`` is executed fresh (kernel ``python3``) with
 ``VNTSMC_NOTEBOOK_QUICK=1`` from a temporary working directory; any cell error fails its
-test.  The notebooks run two at a time (each in its own kernel process), since they spend
-most of their time in single-threaded XLA compilation.  Committed notebooks must have no
+test.  The notebooks run concurrently (each in its own kernel process): they spend most of
+their time in single-threaded XLA compilation, so on 2 cores this takes about 100 s instead
+of about 190 s one after the other.  Committed notebooks must have no
 outputs, so no stale outputs can be committed.
 """
 
@@ -20,7 +21,7 @@ import pytest
 NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 QUICK_VARIABLE = "VNTSMC_NOTEBOOK_QUICK"
-PARALLEL = 2
+PARALLEL = 4
 CELL_TIMEOUT_S = 300
 
 
