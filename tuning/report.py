@@ -88,9 +88,6 @@ def comparison_lines(c: dict) -> list:
 
 def write_figures(out, history, *, nominal_before, nominal_after, bands) -> None:
     """Loss curves, nominal tracking error/torque before/after, validation error bands."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out = Path(out)

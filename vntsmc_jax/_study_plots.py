@@ -17,9 +17,6 @@ BOX_METRICS = (("rms_error_settled", "RMS error after settle [rad]", True),
 
 
 def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt

@@ -1,14 +1,15 @@
-"""Paper-style figures (matplotlib, Agg backend; imported lazily by the reports)."""
+"""Paper-style figures (matplotlib; imported lazily by the reports).
+
+The backend is left to matplotlib (inline in Jupyter, Agg on a headless machine; the
+``vntsmc`` command sets ``MPLBACKEND=Agg``), so importing this never hides a notebook's figures.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 __all__ = ["plot_overview", "plot_run", "plot_varsigma_sweep"]
 
