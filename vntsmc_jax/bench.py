@@ -166,11 +166,13 @@ def run_benchmark(batches=(1, 64, 1024), horizon: float = 4.0, dtype: str = "flo
                "speedup_vs_numpy": rate / numpy_rate,
                "forward_peak_bytes": _peak_bytes(compiled)}
         # Changing realizations and gains must not recompile.
+        # (``lower().compile()`` bypasses the jit cache: one call fills it for this shape.)
         real2, _ = shard_batch(cast(sample_realizations(unc, jax.random.key(2), batch, sc)))
+        jax.block_until_ready(fwd(g, real))
         before = fwd._cache_size()
         jax.block_until_ready(fwd(g, real2))
         jax.block_until_ready(fwd(jax.tree.map(lambda v: v * 1.01, g), real2))
-        res["recompiled"] = fwd._cache_size() > max(before, 1)
+        res["recompiled"] = fwd._cache_size() > before
         if grad:
             t = time.perf_counter()
             cg = vg.lower(g, real).compile()
