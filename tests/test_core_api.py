@@ -123,6 +123,7 @@ def test_no_recompilation_when_gains_params_or_state_change():
     loop(g._replace(lam=g.lam * 1.1, d1=g.d1 * 0.5), tp, mp, x0)
     loop(g, tp._replace(k4=tp.k4 * 1.2), mp._replace(k1=mp.k1 * 0.9), x0)
     loop(g, tp, mp, (x0.x1 + 0.1, x0.x2 - 0.3))
+    loop(g._replace(varsigma=jnp.full(2, 0.05)), tp, mp, x0)  # weakly typed leaf
     assert loop.compiled_count == 1
 
 

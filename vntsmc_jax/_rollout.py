@@ -76,6 +76,14 @@ class Trajectory(NamedTuple):
     divergence_time: Array  # () inf if the run did not diverge
 
 
+def _strong(a):
+    """``a`` as an array without a weak dtype (concrete inputs only; tracers pass through)."""
+    if isinstance(a, jax.core.Tracer):
+        return a
+    a = jnp.asarray(a)
+    return jnp.asarray(a, dtype=a.dtype) if getattr(a, "weak_type", False) else a
+
+
 def _is_concrete(tree) -> bool:
     return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
 
@@ -283,7 +291,12 @@ class ClosedLoop:
                  measurement_params=None) -> Trajectory:
         """Validate the inputs and run the jit-compiled rollout."""
         self.check_inputs(gains, x0, model_params)
-        return self._jitted(gains, true_params, model_params, PlantState(*x0), disturbance_params,
+        # Strongly typed leaves: a weakly typed array (e.g. from jnp.full) would otherwise
+        # silently compile a second specialization.
+        gains, true_params, model_params = (jax.tree_util.tree_map(_strong, t)
+                                            for t in (gains, true_params, model_params))
+        x0 = PlantState(*(_strong(v) for v in x0))
+        return self._jitted(gains, true_params, model_params, x0, disturbance_params,
                             measurement_params)
 
     @property
