@@ -23,8 +23,8 @@ from ._controllers import LawInfo as LawInfo  # noqa: E402
 from ._controllers import avntsmc as avntsmc  # noqa: E402
 from ._controllers import ntsmc as ntsmc  # noqa: E402
 from ._controllers import sliding_surface as sliding_surface  # noqa: E402
-from ._disturbance import sampled as sampled_disturbance  # noqa: E402
-from ._disturbance import sinusoidal as sinusoidal_disturbance  # noqa: E402
+from ._disturbance import sampled as sampled_disturbance  # noqa: E402, F401
+from ._disturbance import sinusoidal as sinusoidal_disturbance  # noqa: E402, F401
 from ._gains import AVNTSMCGains as AVNTSMCGains  # noqa: E402
 from ._gains import GainsError as GainsError  # noqa: E402
 from ._gains import NTSMCGains as NTSMCGains  # noqa: E402
@@ -41,9 +41,6 @@ from ._integrators import rk4 as rk4  # noqa: E402
 from ._linalg import safe_norm as safe_norm  # noqa: E402
 from ._metrics import Metrics as Metrics  # noqa: E402
 from ._metrics import MetricsConfig as MetricsConfig  # noqa: E402
-from ._sharding import shard_batch as shard_batch  # noqa: E402
-from ._sharding import unpad as unpad  # noqa: E402
-from ._summary import summarize as summarize  # noqa: E402
 from ._plant import Mechanical as Mechanical  # noqa: E402
 from ._plant import Plant as Plant  # noqa: E402
 from ._plant import PlantState as PlantState  # noqa: E402
@@ -51,13 +48,16 @@ from ._plant import check_plant as check_plant  # noqa: E402
 from ._powers import abs_pow as abs_pow  # noqa: E402
 from ._powers import sig as sig  # noqa: E402
 from ._reference import ReferenceSample as ReferenceSample  # noqa: E402
-from ._reference import from_position as reference_from_position  # noqa: E402
-from ._reference import sinusoid as sinusoid_reference  # noqa: E402
+from ._reference import from_position as reference_from_position  # noqa: E402, F401
+from ._reference import sinusoid as sinusoid_reference  # noqa: E402, F401
 from ._rollout import ClosedLoop as ClosedLoop  # noqa: E402
 from ._rollout import LoopCarry as LoopCarry  # noqa: E402
 from ._rollout import StepRecord as StepRecord  # noqa: E402
 from ._rollout import Trajectory as Trajectory  # noqa: E402
 from ._rollout import simulate as simulate  # noqa: E402
+from ._sharding import shard_batch as shard_batch  # noqa: E402
+from ._sharding import unpad as unpad  # noqa: E402
+from ._summary import summarize as summarize  # noqa: E402
 from .scenarios import Scenario as Scenario  # noqa: E402
 from .scenarios import get_scenario as get_scenario  # noqa: E402
 from .uncertainty import Realizations as Realizations  # noqa: E402
