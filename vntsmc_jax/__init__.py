@@ -21,6 +21,7 @@ from ._controllers import Controller as Controller  # noqa: E402
 from ._controllers import ControllerState as ControllerState  # noqa: E402
 from ._controllers import LawInfo as LawInfo  # noqa: E402
 from ._controllers import avntsmc as avntsmc  # noqa: E402
+from ._controllers import controller_for as controller_for  # noqa: E402
 from ._controllers import ntsmc as ntsmc  # noqa: E402
 from ._controllers import sliding_surface as sliding_surface  # noqa: E402
 from ._disturbance import sampled as sampled_disturbance  # noqa: E402, F401

@@ -34,7 +34,8 @@ from ._plant import Plant, PlantState
 from ._powers import abs_pow, sig
 from ._reference import ReferenceSample
 
-__all__ = ["Controller", "ControllerState", "LawInfo", "avntsmc", "ntsmc", "sliding_surface"]
+__all__ = ["Controller", "ControllerState", "LawInfo", "avntsmc", "controller_for", "ntsmc",
+           "sliding_surface"]
 
 Array = jax.Array
 
@@ -248,3 +249,16 @@ def avntsmc(plant: Plant, *, norm: str = "2", coriolis_velocity: str = "measured
         return u, ControllerState(state.b_hat + dt * rate), LawInfo(e, de, surf.s, bound)
 
     return Controller(init, step, "avntsmc", name)
+
+
+def controller_for(gains, plant: Plant, **options) -> Controller:
+    """The controller matching a gains pytree: :func:`avntsmc` for :class:`AVNTSMCGains`,
+    :func:`ntsmc` for :class:`NTSMCGains`, with ``options`` passed on.
+
+    >>> from vntsmc_jax import paper
+    >>> from vntsmc_jax.plants import two_link_arm
+    >>> controller_for(paper.GAINS["NTSMC1"], two_link_arm()).kind
+    'ntsmc'
+    """
+    law = avntsmc if isinstance(gains, AVNTSMCGains) else ntsmc
+    return law(plant, **options)

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ._controllers import avntsmc, ntsmc
-from ._gains import AVNTSMCGains, avntsmc_gains, ntsmc_gains
+from ._controllers import controller_for as _controller_for
+from ._gains import avntsmc_gains, ntsmc_gains
 from ._plant import PlantState
 from ._reference import sinusoid
 from ._rollout import ClosedLoop
@@ -61,9 +61,7 @@ def reference(t):
 
 def controller_for(gains, plant=None, **options):
     """The controller matching a gains pytree (NTSMC or AVNTSMC) on ``plant``."""
-    plant = two_link_arm() if plant is None else plant
-    law = avntsmc if isinstance(gains, AVNTSMCGains) else ntsmc
-    return law(plant, **options)
+    return _controller_for(gains, two_link_arm() if plant is None else plant, **options)
 
 
 def closed_loop(name_or_gains="AVNTSMC", *, horizon=6.0, coriolis="paper", norm="2",

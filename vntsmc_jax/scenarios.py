@@ -16,8 +16,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-from ._controllers import avntsmc, ntsmc
-from ._gains import AVNTSMCGains
+from ._controllers import controller_for
 from ._plant import Plant, PlantState
 from ._rollout import ClosedLoop
 
@@ -57,8 +56,7 @@ class Scenario(NamedTuple):
 
     def controller(self, gains, **options):
         """The controller (NTSMC or AVNTSMC) matching ``gains`` on this plant."""
-        law = avntsmc if isinstance(gains, AVNTSMCGains) else ntsmc
-        return law(self.plant, **options)
+        return controller_for(gains, self.plant, **options)
 
     def closed_loop(self, gains=None, *, horizon=None, plant=None, controller_options=None,
                     **config) -> ClosedLoop:
@@ -70,8 +68,7 @@ class Scenario(NamedTuple):
         """
         gains = self.resolve_gains(gains)
         plant = self.plant if plant is None else plant
-        law = avntsmc if isinstance(gains, AVNTSMCGains) else ntsmc
-        ctrl = law(plant, **(controller_options or {}))
+        ctrl = controller_for(gains, plant, **(controller_options or {}))
         config.setdefault("sampling_period", self.sampling_period)
         config.setdefault("saturation", self.saturation)
         horizon = self.horizon if horizon is None and "num_steps" not in config else horizon
