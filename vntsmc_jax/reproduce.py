@@ -22,8 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import paper
-from ._gains import gains_to_dict
-from .plants.arm2dof import two_link_arm
+from ._gains import AVNTSMCGains, gains_to_dict
 
 __all__ = [
     "ACCEPTABLE_ERROR",
@@ -207,13 +206,14 @@ def _run(loop, gains):
     return {k: np.asarray(v) for k, v in tr._asdict().items()}
 
 
-def deterministic_window(loop, gains, perturbation=1e-13, threshold=1e-9) -> float:
+def deterministic_window(loop, gains, perturbation=1e-13, threshold=1e-9, base=None) -> float:
     """Time until a ``perturbation`` of the initial joint angles moves ``q`` by ``threshold``.
 
     Past this time the loop is chaotic at round-off level, so two correct
-    implementations can only be compared statistically.
+    implementations can only be compared statistically.  ``base`` is the
+    unperturbed run of ``loop`` with ``gains`` if it is already at hand.
     """
-    base = _run(loop, gains)
+    base = _run(loop, gains) if base is None else base
     x0 = paper.X0
     pert = loop(gains, paper.TRUE_PARAMS, paper.MODEL_PARAMS,
                 (x0.x1 + perturbation, x0.x2))
@@ -240,16 +240,19 @@ VARIANTS = (
 )
 
 
+def _kind(gains) -> str:
+    return "avntsmc" if isinstance(gains, AVNTSMCGains) else "ntsmc"
+
+
 def _loops(options: dict, horizon: float):
     """One ClosedLoop per controller kind for these options (reused across gains)."""
     opts = dict(options)
     coriolis = opts.pop("coriolis", "paper")
     ctrl_opts = {k: opts.pop(k) for k in ("norm", "coriolis_velocity") if k in opts}
     loops = {}
-    for name, g in paper.GAINS.items():
-        kind = "avntsmc" if name == "AVNTSMC" else "ntsmc"
-        if kind not in loops:
-            loops[kind] = paper.closed_loop(g, horizon=horizon, coriolis=coriolis, **ctrl_opts, **opts)
+    for g in paper.GAINS.values():
+        if _kind(g) not in loops:
+            loops[_kind(g)] = paper.closed_loop(g, horizon=horizon, coriolis=coriolis, **ctrl_opts, **opts)
     return loops
 
 
@@ -261,10 +264,9 @@ def _simulate_all(gains_by_name: dict, options: dict, horizon: float, varsigma=N
     for name, g in gains_by_name.items():
         if varsigma is not None:
             g = g._replace(varsigma=jnp.full_like(g.varsigma, varsigma))
-        if d_scale is not None and hasattr(g, "d1"):
+        if d_scale is not None and _kind(g) == "avntsmc":
             g = g._replace(d1=g.d1 * d_scale, d2=g.d2 * d_scale, d3=g.d3 * d_scale)
-        kind = "avntsmc" if hasattr(g, "d1") else "ntsmc"
-        runs[name] = _run(loops[kind], g)
+        runs[name] = _run(loops[_kind(g)], g)
     return runs, loops
 
 
@@ -317,8 +319,8 @@ def run_reproduction(out="results/reproduce", horizon: float = 6.0, extra_gains=
     claims = evaluate_claims(metrics)
     windows = {}
     for name in paper.CONTROLLERS:
-        kind = "avntsmc" if name == "AVNTSMC" else "ntsmc"
-        windows[name] = deterministic_window(loops[kind], paper.GAINS[name])
+        g = paper.GAINS[name]
+        windows[name] = deterministic_window(loops[_kind(g)], g, base=runs[name])
     log("  deterministic windows (s): " + ", ".join(f"{k} {v:.3f}" for k, v in windows.items()))
     variant_rows = []
     if variants:
@@ -480,5 +482,3 @@ def _markdown(rep: dict) -> str:
     L.append(f"- *lost tracking*: first sample with max |e_i| > {LOST_TRACKING} rad.")
     return "\n".join(L) + "\n"
 
-
-del two_link_arm
