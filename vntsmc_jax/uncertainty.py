@@ -479,19 +479,19 @@ def validate_uncertainty(u: Uncertainty, scenario) -> None:
             _vector(getattr(u, name), n, name)
     if u.sinusoid is not None:
         _vector(u.sinusoid.amplitude, n, "disturbance.sinusoid.amplitude")
-        lo, hi = u.sinusoid.frequency
-        if not (0 <= lo <= hi and math.isfinite(hi)):
-            raise UncertaintyError(f"disturbance.sinusoid.frequency must be [lo, hi] with "
-                                   f"0 <= lo <= hi, got {list(u.sinusoid.frequency)}")
+        _range(u.sinusoid.frequency, "disturbance.sinusoid.frequency")
     if u.noise is not None:
         _vector(u.noise.std, n, "disturbance.noise.std")
         _number(u.noise.cutoff, "disturbance.noise.cutoff", strict=True)
     if u.step is not None:
         _vector(u.step.height, n, "disturbance.step.height")
-        lo, hi = u.step.time
-        if not (0 <= lo <= hi and math.isfinite(hi)):
-            raise UncertaintyError(f"disturbance.step.time must be [lo, hi] with 0 <= lo <= hi, "
-                                   f"got {list(u.step.time)}")
+        _range(u.step.time, "disturbance.step.time")
+
+
+def _range(pair, name: str) -> None:
+    lo, hi = pair
+    if not (0 <= lo <= hi and math.isfinite(hi)):
+        raise UncertaintyError(f"{name} must be [lo, hi] with 0 <= lo <= hi, got {list(pair)}")
 
 
 def _keys(d, allowed: set, where: str) -> dict:
