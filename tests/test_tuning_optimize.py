@@ -59,16 +59,22 @@ def test_skip_non_finite_never_applied():
     assert all(np.all(np.isfinite(np.asarray(v))) for v in res.raw.values())
 
 
-def test_resume_equals_uninterrupted(tmp_path):
-    full = tune(Quadratic(), to_raw(Quadratic().par), CFG, progress=False)
-    prob = Quadratic()
+def _interrupt_at(iteration):
+    """A tune callback that raises KeyboardInterrupt (Ctrl-C) at ``iteration``."""
 
     def stop(i, rec):
         del rec
-        if i == 6:
+        if i == iteration:
             raise KeyboardInterrupt
 
-    part = tune(prob, to_raw(prob.par), CFG, out=tmp_path, callback=stop, progress=False)
+    return stop
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    full = tune(Quadratic(), to_raw(Quadratic().par), CFG, progress=False)
+    prob = Quadratic()
+    part = tune(prob, to_raw(prob.par), CFG, out=tmp_path, callback=_interrupt_at(6),
+                progress=False)
     assert part.interrupted
     ck = json.loads((tmp_path / "checkpoint.json").read_text())
     assert ck["iteration"] == 6
@@ -81,13 +87,8 @@ def test_resume_equals_uninterrupted(tmp_path):
 
 def test_interrupt_writes_best_gains(tmp_path):
     prob = Quadratic()
-
-    def stop(i, rec):
-        del rec
-        if i == 3:
-            raise KeyboardInterrupt
-
-    res = tune(prob, to_raw(prob.par), CFG, out=tmp_path, callback=stop, progress=False)
+    res = tune(prob, to_raw(prob.par), CFG, out=tmp_path, callback=_interrupt_at(3),
+               progress=False)
     assert res.interrupted
     g = load_gains(tmp_path / "best_gains.json", n=2)
     best = res.history["val_loss"]
