@@ -1,4 +1,4 @@
-"""Optimizer loop: gradient check, skip on non-finite, resume, interrupt, no recompile."""
+"""Optimizer loop: gradient check, non-finite skip, resume, interrupt, recompiles, line search."""
 
 import json
 import math
@@ -16,12 +16,19 @@ from vntsmc_jax import default_uncertainty, get_scenario, load_gains, paper, sam
 
 
 class Quadratic:
-    """A fake problem: L(θ) = Σ (θ - θ*)², with NaN injected at chosen calls."""
+    """A fake problem: L(θ) = Σ (θ - θ*)², with NaN injected at chosen calls.
 
-    def __init__(self, nan_calls=(), jump_calls=()):
+    ``cliff``: the forward losses (``train_losses``, what a line search sees) jump by 100
+    once θ has moved more than ``cliff`` from the start; the gradient never sees it, as
+    the pathwise gradient of the closed loop does not see a regime change ahead.
+    """
+
+    def __init__(self, nan_calls=(), jump_calls=(), cliff=None):
         self.par = parameterize(paper.GAINS["AVNTSMC"])
-        self.target = {k: v + 1.0 for k, v in to_raw(self.par).items()}
+        self.start = to_raw(self.par)
+        self.target = {k: v + 1.0 for k, v in self.start.items()}
         self.calls, self.nan_calls, self.jump_calls = 0, set(nan_calls), set(jump_calls)
+        self.cliff, self.forward_calls = cliff, 0
 
         def vg(raw):
             loss = sum(jnp.sum((raw[k] - self.target[k]) ** 2) for k in raw)
@@ -43,15 +50,34 @@ class Quadratic:
         v = float(self._vg(raw)[0])
         return v, {"tracking": v}, None
 
+    def distance(self, raw):
+        return float(np.sqrt(sum(np.sum((np.asarray(raw[k]) - np.asarray(self.start[k])) ** 2)
+                                 for k in raw)))
 
+    def train_losses(self, raws):
+        self.forward_calls += 1
+        K = next(iter(raws.values())).shape[0]
+        out = []
+        for j in range(K):
+            r = {k: v[j] for k, v in raws.items()}
+            f = float(self._vg(r)[0])
+            if self.cliff is not None and self.distance(r) > self.cliff:
+                f += 100.0
+            out.append(f)
+        return np.asarray(out)
+
+
+# Plain Adam steps (no line search): the tests of the step rule itself.
 CFG = TuneConfig(steps=10, learning_rate=0.05, schedule="constant", validate_every=2,
-                 patience=0, checkpoint_every=2)
+                 patience=0, checkpoint_every=2, line_search=0)
+LS = CFG._replace(line_search=6)
 
 
-def test_skip_non_finite_never_applied():
-    ref = tune(Quadratic(), to_raw(Quadratic().par), CFG._replace(steps=3), progress=False)
+@pytest.mark.parametrize("cfg", [CFG, LS], ids=["adam", "line_search"])
+def test_skip_non_finite_never_applied(cfg):
+    ref = tune(Quadratic(), to_raw(Quadratic().par), cfg._replace(steps=3), progress=False)
     prob = Quadratic(nan_calls={2})
-    res = tune(prob, to_raw(prob.par), CFG._replace(steps=4), progress=False)
+    res = tune(prob, to_raw(prob.par), cfg._replace(steps=4), progress=False)
     assert res.skipped == 1 and res.history["skipped"] == [0, 1, 0, 0]
     # 4 iterations with one skipped = 3 applied updates: same θ as the clean 3-step run.
     for k in ref.raw:
@@ -70,15 +96,16 @@ def _interrupt_at(iteration):
     return stop
 
 
-def test_resume_equals_uninterrupted(tmp_path):
-    full = tune(Quadratic(), to_raw(Quadratic().par), CFG, progress=False)
+@pytest.mark.parametrize("cfg", [CFG, LS], ids=["adam", "line_search"])
+def test_resume_equals_uninterrupted(tmp_path, cfg):
+    full = tune(Quadratic(), to_raw(Quadratic().par), cfg, progress=False)
     prob = Quadratic()
-    part = tune(prob, to_raw(prob.par), CFG, out=tmp_path, callback=_interrupt_at(6),
+    part = tune(prob, to_raw(prob.par), cfg, out=tmp_path, callback=_interrupt_at(6),
                 progress=False)
     assert part.interrupted
     ck = json.loads((tmp_path / "checkpoint.json").read_text())
     assert ck["iteration"] == 6
-    res = tune(Quadratic(), to_raw(prob.par), CFG, out=tmp_path, resume=True, progress=False)
+    res = tune(Quadratic(), to_raw(prob.par), cfg, out=tmp_path, resume=True, progress=False)
     assert res.history["iteration"] == list(range(1, 11))
     for k in full.raw:
         np.testing.assert_allclose(np.asarray(res.raw[k]), np.asarray(full.raw[k]), rtol=1e-12)
@@ -161,3 +188,67 @@ def test_step_after_a_loss_jump_is_undone_and_halved(tmp_path):
     for k in raw1:
         mid = 0.5 * (np.asarray(raw1[k]) + np.asarray(raw2[k]))
         np.testing.assert_allclose(np.asarray(got[k]), mid, rtol=1e-12)
+
+
+def test_line_search_descends_to_the_minimum():
+    prob = Quadratic()
+    res = tune(prob, to_raw(prob.par), LS._replace(steps=60, validate_every=5), progress=False)
+    loss = res.history["loss"]
+    assert all(b <= a for a, b in zip(loss, loss[1:], strict=False)), "never accepts a worse θ"
+    assert loss[0] == pytest.approx(10.0)  # 10 free scalars, each 1 from its optimum
+    assert res.best_validation < 1e-3
+    # The trial radius follows the longest accepted length: trials up to 2r = 0.6 first,
+    # then, the longest taken, up to 2 · (2 · 0.6) = 2.4.
+    acc = [r for r in res.history["radius"] if r > 0]
+    assert acc[:2] == pytest.approx([0.6, 2.4])
+
+
+def test_line_search_stops_at_a_cliff_the_gradient_cannot_see():
+    prob = Quadratic(cliff=0.5)
+    res = tune(prob, to_raw(prob.par), LS._replace(steps=40), progress=False)
+    assert prob.distance(res.raw) <= 0.5  # never steps over the cliff
+    assert res.history["stop"].startswith("line search")
+    loss = res.history["loss"]
+    assert all(b <= a for a, b in zip(loss, loss[1:], strict=False))
+    # The best point short of the cliff: ||θ - θ0|| close to 0.5 along the descent direction.
+    assert prob.distance(res.raw) > 0.4
+
+
+def test_failed_line_search_reuses_the_gradient_and_resets_adam():
+    prob = Quadratic(cliff=0.0)  # every trial step is worse: θ cannot move
+    raw0 = to_raw(prob.par)
+    res = tune(prob, raw0, LS._replace(steps=10), progress=False)
+    # Radius 0.3 -> 0.3/16/2 -> below min_radius: two iterations, one gradient evaluation.
+    assert res.history["rejected"] == [1, 1]
+    assert prob.calls == 1 and prob.forward_calls == 2
+    assert res.history["stop"].startswith("line search")
+    for k in raw0:
+        np.testing.assert_array_equal(np.asarray(res.raw[k]), np.asarray(raw0[k]))
+
+
+def test_line_search_config_is_checked():
+    with pytest.raises(ValueError, match="line_search"):
+        tune(Quadratic(), to_raw(Quadratic().par), LS._replace(line_search=1), progress=False)
+    with pytest.raises(ValueError, match="min_radius"):
+        tune(Quadratic(), to_raw(Quadratic().par), LS._replace(min_radius=1.0), progress=False)
+
+
+def test_resume_refuses_a_checkpoint_of_the_other_step_rule(tmp_path):
+    tune(Quadratic(), to_raw(Quadratic().par), CFG._replace(steps=2), out=tmp_path,
+         progress=False)
+    with pytest.raises(ValueError, match="line_search"):
+        tune(Quadratic(), to_raw(Quadratic().par), LS, out=tmp_path, resume=True, progress=False)
+
+
+def test_random_search_scores_the_start_and_only_accepts_improvements():
+    from tuning.baseline import random_search
+
+    prob = Quadratic()
+    res = random_search(prob, to_raw(prob.par), 0.5, population=4, seed=3, progress=False)
+    h = res["train"], res["history"]["train"]
+    assert h[1][0] == pytest.approx(10.0)  # the start itself, scored in the first round
+    assert all(b < a for a, b in zip(h[1], h[1][1:], strict=False))
+    assert h[0] == h[1][-1] and res["evaluations"] % 4 == 0
+    assert res["validation"] == pytest.approx(float(prob._vg(res["raw"])[0]))
+    with pytest.raises(ValueError, match="population"):
+        random_search(prob, to_raw(prob.par), 0.1, population=0, progress=False)

@@ -6,9 +6,10 @@ with the paper's ς = 0.001 the sampled loop chatters and its gradient overflows
 (measured: |∂ℓ/∂θ| ~ 1e37 after 0.1 s, non-finite beyond), so gradients are only
 taken once the loop is in the smooth regime.
 
-:func:`random_search` is the baseline of the report: Gaussian steps in θ around the
-best point so far, accepted when the training objective improves, for a wall-clock
-budget; the best point is then scored on the validation set.
+:func:`random_search` is the baseline of the report: rounds of Gaussian steps in θ
+around the best point so far, scored together in one batched call, the best accepted
+when it improves the training objective, for a wall-clock budget; the best point is
+then scored on the validation set.
 """
 
 from __future__ import annotations
@@ -56,37 +57,50 @@ def _log_shift(problem, amount: float):
 
 
 def random_search(problem, raw0: dict, budget_seconds: float, *, sigma: float = 0.3,
-                  seed: int = 0, progress: bool = True) -> dict:
-    """(1+1) random search in θ with a wall-clock budget.
+                  population: int = 6, seed: int = 0, progress: bool = True) -> dict:
+    """(1+λ) random search in θ with a wall-clock budget.
+
+    Each round draws ``population`` Gaussian steps around the best point so far, scores
+    them in one batched forward call (:meth:`~tuning.problem.TuningProblem.train_losses`,
+    the evaluator the gradient tuner's line search uses) and keeps the best if it improves.
 
     Args:
         problem: a :class:`~tuning.problem.TuningProblem`.
         raw0: start θ.
         budget_seconds: wall-clock budget (including its compilation).
         sigma: step standard deviation in θ units (log-gain: ~30 % relative).
+        population: candidates per round (λ).
         seed: PRNG seed.
 
     Returns:
         dict with ``raw`` (best θ), ``train`` (its training objective), ``validation``,
-        ``evaluations`` and ``history`` (``wall``, ``train`` of accepted points).
+        ``evaluations`` (candidates scored), ``history`` (``wall``, ``train`` of accepted
+        points) and ``wall``.
     """
+    if population < 1 or not sigma > 0:
+        raise ValueError(f"population must be >= 1 and sigma > 0, got {population}, {sigma}")
     t0 = time.time()
     key = jax.random.PRNGKey(seed)
-    best = dict(raw0)
-    fbest, _, _ = problem.objective(to_gains(problem.par, best), problem.train, "train")
-    hist = {"wall": [time.time() - t0], "train": [fbest]}
-    evals = 1
-    while time.time() - t0 < budget_seconds:
+    best, fbest, hist, evals = dict(raw0), math.inf, {"wall": [], "train": []}, 0
+    while not hist["wall"] or time.time() - t0 < budget_seconds:
         key, sub = jax.random.split(key)
         ks = jax.random.split(sub, len(best))
-        cand = {k: best[k] + sigma * jax.random.normal(kk, jnp.shape(best[k]))
+        cand = {k: best[k][None] + sigma * jax.random.normal(kk, (population,) + jnp.shape(best[k]))
                 for k, kk in zip(best, ks, strict=True)}
-        f, _, _ = problem.objective(to_gains(problem.par, cand), problem.train, "train")
-        evals += 1
-        if math.isfinite(f) and f < fbest:
-            best, fbest = cand, f
+        if not hist["wall"]:  # the first round also scores the start (row 0: no step)
+            cand = {k: v.at[0].set(best[k]) for k, v in cand.items()}
+        fs = np.asarray(problem.train_losses(cand), dtype=float)
+        fs = np.where(np.isfinite(fs), fs, np.inf)
+        if not hist["wall"]:
+            fbest = float(fs[0])
             hist["wall"].append(time.time() - t0)
-            hist["train"].append(f)
+            hist["train"].append(fbest)
+        evals += population
+        j = int(np.argmin(fs))
+        if fs[j] < fbest:
+            best, fbest = {k: v[j] for k, v in cand.items()}, float(fs[j])
+            hist["wall"].append(time.time() - t0)
+            hist["train"].append(fbest)
         if progress:
             print(f"\r  random search: {evals} evaluations, best training objective {fbest:.4g} "
                   f"{time.time() - t0:.0f}s", end="", flush=True)

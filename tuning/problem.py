@@ -39,11 +39,19 @@ def take(batch: Realizations, idx) -> Realizations:
 
 
 class GradientOptions(NamedTuple):
-    """How gradients are made usable (module docs of :mod:`tuning.objective`)."""
+    """How gradients are made usable (module docs of :mod:`tuning.objective`).
+
+    The defaults give the exact gradient of the simulated objective.  The surrogates are
+    options, not defaults, because they were measured to mislead the tuner here: at the
+    widened paper gains (ς × 243, 8 training realizations, 2 s) the straight-through
+    saturation gradient has the wrong sign on 6 of 10 gains (relative error 0.1-2 against
+    central differences), while the exact gradient agrees to 3e-3 or better;
+    ``grad_eps = 1e-3`` alone costs 0.3-7 %.
+    """
 
     truncate: int = 0  # samples per truncated-BPTT window (0: full gradient, the default)
-    grad_eps: float = 1e-3  # gradient-only smoothing of the fractional powers
-    saturation: str = "straight_through"  # saturation gradient: "exact" or "straight_through"
+    grad_eps: float = 0.0  # gradient-only smoothing of the fractional powers (0: exact)
+    saturation: str = "exact"  # saturation gradient: "exact" or "straight_through"
     per_realization_clip: float = 0.0  # clip each realization's gradient norm (0: off)
     varsigma_floor: float = 0.0  # boundary-layer surrogate: gradients as if ς + floor (0: off)
 
@@ -123,6 +131,7 @@ class TuningProblem:
         self.chunk = int(chunk)
         self._vg = jax.jit(self._value_and_grad)
         self._fwd = jax.jit(self._forward, static_argnums=(2,))
+        self._many = jax.jit(self._train_losses)
 
     # -- training ----------------------------------------------------------------------------
     def _per_realization(self, raw, real):
@@ -163,6 +172,26 @@ class TuningProblem:
     def value_and_grad(self, raw) -> StepValue:
         """Training risk, its terms and the robust batch gradient at ``θ = raw``."""
         return self._vg(raw, self.train)
+
+    def _train_losses(self, raws, train: Realizations):
+        def one(raw):
+            gains = to_gains(self.par, raw)
+            m = jax.vmap(lambda r: rollout_metrics(self.train_loop, gains, r,
+                                                   settle_time=self.weights.settle_time))(train)
+            loss, _ = batch_objective(m, self.weights)
+            return loss
+
+        return jax.vmap(one)(raws)
+
+    def train_losses(self, raws: dict) -> np.ndarray:
+        """Training risks ``(K,)`` of ``K`` candidate θ at once (forward only).
+
+        ``raws`` holds each free gain stacked on a leading axis of length ``K``; all
+        ``K × B`` rollouts run in one vectorized call (about twice the throughput of
+        ``K`` separate calls here).  Used by the line search and the random-search
+        baseline alike; compiles once per ``K``.
+        """
+        return np.asarray(self._many(raws, self.train))
 
     # -- evaluation --------------------------------------------------------------------------
     def _loop_for(self, gains, which: str):

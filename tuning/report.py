@@ -63,26 +63,34 @@ def write_report(path, *, initial, tuned, rows, comparison, config, wall) -> Non
 def comparison_lines(c: dict) -> list:
     """Plain statements of the gradient-vs-baseline comparison (report and CLI)."""
     wv = c.get("widened_validation", float("nan"))
+    stop = f"; stopped on {c['gradient_stop']}" if c.get("gradient_stop") else ""
     out = [f"- Gradient tuner: ς widening ({c.get('widening_wall', float('nan')):.0f} s, "
-           f"forward only) then Adam ({c.get('adam_iterations', 0)} iterations, "
-           f"{c.get('adam_wall', float('nan')):.0f} s): validation objective "
-           f"{c['gradient_validation']:.4g}; after the widening alone {wv:.4g}."]
+           f"forward only) then gradient descent (Adam direction, line search; "
+           f"{c.get('adam_iterations', 0)} iterations, {c.get('adam_wall', float('nan')):.0f} s"
+           f"{stop}): validation objective {c['gradient_validation']:.4g}; after the widening "
+           f"alone {wv:.4g}."]
     if "fair_baseline_validation" in c:
         fv = c["fair_baseline_validation"]
-        out.append(f"- Fair baseline (same start as Adam: the widened gains; Adam's wall time): "
-                   f"random search, {c['fair_baseline_evaluations']} evaluations in "
-                   f"{c['fair_baseline_wall']:.0f} s: validation objective {fv:.4g}.")
+        out.append(f"- Fair baseline (same start as the gradient: the widened gains; the "
+                   f"gradient's wall time): random search, {c['fair_baseline_evaluations']} "
+                   f"evaluations in {c['fair_baseline_wall']:.0f} s: validation objective "
+                   f"{fv:.4g}.")
         gv = c["gradient_validation"]
         if gv < fv:
-            out.append(f"- Adam beats the fair baseline: {gv:.4g} < {fv:.4g} "
+            out.append(f"- The gradient beats the fair baseline: {gv:.4g} < {fv:.4g} "
                        f"({100 * (fv - gv) / fv:.1f} % lower objective).")
         else:
-            out.append(f"- Adam does NOT beat the fair baseline: {gv:.4g} >= {fv:.4g}; the "
-                       "gradient stage's gain comes from the forward-only widening.")
+            out.append(f"- The gradient does NOT beat the fair baseline: {gv:.4g} >= {fv:.4g}. "
+                       "Gradient descent stops where a step along the gradient meets a cliff "
+                       "of the objective (a realization changing regime), which random steps "
+                       "jump over.")
     out.append(f"- Paper-start baseline (random search from the initial gains, no widening, "
                f"the whole gradient stage's wall time): {c['baseline_evaluations']} evaluations "
                f"in {c['baseline_wall']:.0f} s: validation objective "
                f"{c['baseline_validation']:.4g}.")
+    if c.get("best_gains_file"):
+        out.append(f"- Lowest validation objective of this run: {c['best_method']} "
+                   f"(`{c['best_gains_file']}`).")
     return out
 
 
@@ -96,14 +104,14 @@ def write_figures(out, history, *, nominal_before, nominal_after, bands) -> None
     nan = lambda xs: [np.nan if v is None else v for v in xs]  # noqa: E731
     ax.semilogy(it, nan(history["loss"]), label="training")
     ax.semilogy(history["val_iteration"], history["val_loss"], "o-", label="validation")
-    ax.set_xlabel("Adam iteration")
+    ax.set_xlabel("gradient iteration")
     ax.set_ylabel("objective")
-    ax.set_title("Adam after the ς widening")
+    ax.set_title("Gradient descent after the ς widening")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     w0 = float(history.get("widening_wall", 0.0))
     bx.semilogy(w0 + np.asarray(history["wall"]), nan(history["loss"]),
-                label="widening, then Adam (training batch)")
+                label="widening, then gradient (training batch)")
     fair = history.get("fair_baseline")
     if fair:
         bx.step(w0 + np.asarray(fair["wall"]), fair["train"], where="post",

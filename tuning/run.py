@@ -51,8 +51,8 @@ from .report import comparison_lines, metric_row, trajectories, write_figures, w
 
 __all__ = ["DEFAULT_BUDGET", "default_horizons", "load_config", "run_tuning", "uncertainty_of"]
 
-#: Default tuning budget [s]: a third for the gradient stage (widening + Adam), then the
-#: fair baseline (Adam's time) and the paper-start baseline (the whole stage's time), so
+#: Default tuning budget [s]: a third for the gradient stage (widening + gradient descent), then the
+#: fair baseline (the gradient's time) and the paper-start baseline (the whole stage's time), so
 #: that the whole default job (with validation and figures) stays under 5 minutes on 2
 #: CPU cores.
 DEFAULT_BUDGET = 200.0
@@ -146,14 +146,15 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     """Run the whole job and write ``tuned_gains.json``, ``history.json``, ``report.md``, figures.
 
     ``budget_seconds`` is the tuning budget.  A third goes to the gradient stage (ς
-    widening, then Adam, compilation included; it stops early after ``steps`` iterations
-    or on patience).  Two random-search baselines follow, over the same parameterization
+    widening, then gradient descent with a line search, compilation included; it stops
+    early after ``steps`` iterations, on patience, or when the line search finds no
+    descent).  Two random-search baselines follow, over the same parameterization
     and training objective:
 
-    * the *fair* baseline starts where Adam starts (the widened gains) and gets Adam's
+    * the *fair* baseline starts where the gradient starts (the widened gains) and gets its
       wall time: it tests whether the gradients pay off;
     * the *paper-start* baseline starts from the initial gains and gets the whole
-      gradient stage's wall time (widening + Adam): it tests the whole pipeline.
+      gradient stage's wall time (widening + gradient): it tests the whole pipeline.
 
     Validation of the table and the figures come on top (about 30-60 s here).
     ``None``: no budget.
@@ -214,7 +215,8 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
         raise ValueError(f"--budget-seconds must be > 0, got {budget_seconds}")
     ocfg = ocfg._replace(budget_seconds=min(ocfg.budget_seconds, budget - cont_wall))
     if progress:
-        print(f"Adam on {train} training realizations, validating on {validate}:")
+        print(f"gradient descent (Adam direction, line search) on {train} training "
+              f"realizations, validating on {validate}:")
     res = tune(pb, raw0, ocfg, out=out, resume=resume, progress=progress)
     grad_wall = time.time() - t0
     adam_wall = grad_wall - cont_wall
@@ -222,17 +224,21 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     if res.interrupted:
         print(f"interrupted: best gains so far written to {out / 'tuned_gains.json'}")
         return {"interrupted": True}
-    # Fair baseline: the same start as Adam (after the widening), Adam's wall time.
+    # Fair baseline: the same start as the gradient (the widened gains), its wall time; as
+    # many candidates per batched call as the line search tries.
+    pop = ocfg.line_search or 6
     if progress:
         print(f"fair baseline: random search from the widened gains, {adam_wall:.0f} s "
-              "(Adam's time):")
-    fair = random_search(pb, raw_wide, adam_wall, seed=seed + 2, progress=progress)
+              "(the gradient's time):")
+    fair = random_search(pb, raw_wide, adam_wall, population=pop, seed=seed + 2,
+                         progress=progress)
     save_gains(to_gains(par, fair["raw"]), out / "fair_baseline_gains.json")
     # Paper-start baseline: the initial gains, the whole gradient stage's time.
     if progress:
         print(f"paper-start baseline: random search from the initial gains, {grad_wall:.0f} s "
-              "(widening + Adam):")
-    base = random_search(pb, to_raw(par), grad_wall, seed=seed + 1, progress=progress)
+              "(widening + gradient):")
+    base = random_search(pb, to_raw(par), grad_wall, population=pop, seed=seed + 1,
+                         progress=progress)
     save_gains(to_gains(par, base["raw"]), out / "baseline_gains.json")
     # Validation table.
     if progress:
@@ -243,9 +249,9 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
             v, _, m = pb.objective(sc.gains[name])
             rows.append(metric_row(f"{name} (paper)", v, m))
     v, _, m = pb.objective(to_gains(par, raw_wide))
-    rows.append(metric_row("widened ς only (stage 1, no Adam)", v, m))
+    rows.append(metric_row("widened ς only (stage 1, no gradient)", v, m))
     v, _, m = pb.objective(res.gains)
-    rows.append(metric_row(f"tuned {controller} (widening + Adam)", v, m))
+    rows.append(metric_row(f"tuned {controller} (widening + gradient)", v, m))
     v, _, m = pb.objective(to_gains(par, fair["raw"]))
     rows.append(metric_row("fair baseline: widening + random search", v, m))
     v, _, m = pb.objective(to_gains(par, base["raw"]))
@@ -284,7 +290,13 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
                   "fair_baseline_evaluations": fair["evaluations"],
                   "adam_beats_fair_baseline": bool(res.best_validation < fair["validation"]),
                   "baseline_wall": base["wall"], "baseline_validation": base["validation"],
-                  "baseline_evaluations": base["evaluations"]}
+                  "baseline_evaluations": base["evaluations"],
+                  "gradient_stop": res.history.get("stop", "")}
+    best = min((res.best_validation, "the gradient tuner", "tuned_gains.json"),
+               (fair["validation"], "the fair baseline", "fair_baseline_gains.json"),
+               (base["validation"], "the paper-start baseline", "baseline_gains.json"),
+               key=lambda t: t[0] if math.isfinite(t[0]) else math.inf)
+    comparison.update(best_method=best[1], best_gains_file=best[2])
     conf = {"plant": plant, "train": train, "validate": validate, "seed": seed,
             "train_horizon": pb.train_loop.num_steps * sc.sampling_period,
             "validate_horizon": pb.eval_loop.num_steps * sc.sampling_period}

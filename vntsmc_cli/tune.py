@@ -11,10 +11,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--init", default="paper", help="'paper' or a gains JSON file")
     p.add_argument("--train", type=int, default=16, help="training realizations")
     p.add_argument("--validate", type=int, default=64, help="validation realizations")
-    p.add_argument("--steps", type=int, default=40, help="optimizer iterations")
+    p.add_argument("--steps", type=int, default=40, help="gradient iterations (at most)")
     p.add_argument("--budget-seconds", type=float, default=200.0,
                    help="tuning budget [s]: a third for the gradient stage (ς widening + "
-                        "Adam), then random search from the widened gains for Adam's time "
+                        "gradient descent), then random search from the widened gains for the "
+                        "gradient's time "
                         "(fair baseline) and from the initial gains for the whole stage's "
                         "time (paper-start baseline); default 200; validation and figures "
                         "add ~30-60 s")
