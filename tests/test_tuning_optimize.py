@@ -252,3 +252,36 @@ def test_random_search_scores_the_start_and_only_accepts_improvements():
     assert res["validation"] == pytest.approx(float(prob._vg(res["raw"])[0]))
     with pytest.raises(ValueError, match="population"):
         random_search(prob, to_raw(prob.par), 0.1, population=0, progress=False)
+
+
+@pytest.fixture(scope="module")
+def saturated_problem():
+    """Widened paper gains (ς × 243) on a 0.05 s window in which joint 1 saturates."""
+    sc = get_scenario("arm")
+    g = sc.gains["AVNTSMC"]._replace(varsigma=jnp.full(2, 0.243))
+    unc = default_uncertainty(sc)
+    tr = sample_realizations(unc, jax.random.key(0), 1, sc)
+    from tuning.objective import Weights
+
+    def make(**gradient):
+        return TuningProblem(sc, parameterize(g), tr, tr, weights=Weights(settle_time=0.0),
+                             train_horizon=0.05, validate_horizon=0.05,
+                             gradient=GradientOptions(**gradient))
+
+    return make
+
+
+def test_default_gradient_is_exact_where_the_torque_saturates(saturated_problem):
+    pb = saturated_problem()  # the defaults: exact saturation gradient, grad_eps = 0
+    raw = to_raw(pb.par)
+    assert float(np.mean(pb.metrics(pb.par.template, pb.train, "train").sat_frac)) > 0.05
+    rows = gradient_check(pb, raw, h=1e-5, verbose=False)
+    big = [r for r in rows if abs(r["finite_difference"]) > 1e-4]
+    assert len(big) >= 5
+    assert max(r["rel_error"] for r in big) < 1e-3
+    # The straight-through surrogate is an option, not the default, for this reason:
+    st = saturated_problem(saturation="straight_through")
+    g_st = st.value_and_grad(raw).grad
+    err = [abs(float(np.asarray(g_st[r["name"]])[tuple(r["index"])]) - r["finite_difference"])
+           / abs(r["finite_difference"]) for r in big]
+    assert max(err) > 0.1
