@@ -15,6 +15,7 @@ then scored on the validation set.
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 import jax
@@ -79,7 +80,8 @@ def random_search(problem, raw0: dict, budget_seconds: float, *, sigma: float = 
     """
     if population < 1 or not sigma > 0:
         raise ValueError(f"population must be >= 1 and sigma > 0, got {population}, {sigma}")
-    t0 = time.time()
+    t0 = shown = time.time()
+    tty = sys.stdout.isatty()  # redraw in place on a terminal; a line every 5 s in a log
     key = jax.random.PRNGKey(seed)
     best, fbest, hist, evals = dict(raw0), math.inf, {"wall": [], "train": []}, 0
     while not hist["wall"] or time.time() - t0 < budget_seconds:
@@ -101,10 +103,12 @@ def random_search(problem, raw0: dict, budget_seconds: float, *, sigma: float = 
             best, fbest = {k: v[j] for k, v in cand.items()}, float(fs[j])
             hist["wall"].append(time.time() - t0)
             hist["train"].append(fbest)
-        if progress:
-            print(f"\r  random search: {evals} evaluations, best training objective {fbest:.4g} "
-                  f"{time.time() - t0:.0f}s", end="", flush=True)
-    if progress:
+        if progress and (tty or time.time() - shown >= 5.0):
+            shown = time.time()
+            text = (f"  random search: {evals} evaluations, best training objective {fbest:.4g} "
+                    f"{shown - t0:.0f}s")
+            print("\r" + text if tty else text, end="" if tty else "\n", flush=True)
+    if progress and tty:
         print()
     val, terms, _ = problem.raw_objective(best)
     return {"raw": best, "train": fbest, "validation": val, "validation_terms": terms,

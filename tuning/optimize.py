@@ -126,12 +126,14 @@ def _state_from_json(template, leaves: list):
 
 
 def _progress(i, steps, loss, terms, val, best, elapsed):
+    """One progress line: redrawn in place on a terminal, one line per iteration in a log."""
     bar_w = 20
     done = int(bar_w * (i + 1) / max(steps, 1))
     t = " ".join(f"{k[:5]}={v:.3g}" for k, v in terms.items() if v)
     v = "" if val is None else f" val={val:.4g}"
-    sys.stderr.write(f"\r[{'#' * done}{'.' * (bar_w - done)}] {i + 1}/{steps} loss={loss:.4g} "
-                     f"({t}){v} best={best:.4g} {elapsed:.0f}s   ")
+    text = (f"[{'#' * done}{'.' * (bar_w - done)}] {i + 1}/{steps} loss={loss:.4g} "
+            f"({t}){v} best={best:.4g} {elapsed:.0f}s")
+    sys.stderr.write(f"\r{text}   " if sys.stderr.isatty() else text + "\n")
     sys.stderr.flush()
 
 
@@ -324,7 +326,7 @@ def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path
         stop = "interrupted"
         sys.stderr.write("\ninterrupted: writing the best gains so far\n")
     hist["stop"] = stop
-    if progress:
+    if progress and sys.stderr.isatty():
         sys.stderr.write("\n")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
