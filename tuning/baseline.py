@@ -76,7 +76,7 @@ def random_search(problem, raw0: dict, budget_seconds: float, *, sigma: float = 
     Returns:
         dict with ``raw`` (best θ), ``train`` (its training objective), ``validation``,
         ``evaluations`` (candidates scored), ``history`` (``wall``, ``train`` of accepted
-        points) and ``wall``.
+        points, ``end``: the search's last instant) and ``wall``.
     """
     if population < 1 or not sigma > 0:
         raise ValueError(f"population must be >= 1 and sigma > 0, got {population}, {sigma}")
@@ -110,6 +110,7 @@ def random_search(problem, raw0: dict, budget_seconds: float, *, sigma: float = 
             print("\r" + text if tty else text, end="" if tty else "\n", flush=True)
     if progress and tty:
         print()
+    hist["end"] = time.time() - t0
     val, terms, _ = problem.raw_objective(best)
     return {"raw": best, "train": fbest, "validation": val, "validation_terms": terms,
             "evaluations": evals, "history": hist, "wall": time.time() - t0}

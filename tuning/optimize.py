@@ -171,7 +171,8 @@ def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path
     Returns:
         :class:`TuneResult`; ``history`` holds per-iteration ``iteration``, ``loss`` (at
         the iterate before the step), each term, ``kept``, ``skipped``, ``rejected``,
-        ``radius`` (line search: the accepted length, or 0), ``wall`` and, at
+        ``radius`` (line search: the accepted length, or 0), ``loss_after`` (line search:
+        the training loss after the step), ``wall`` and, at
         validations, ``val_iteration``, ``val_loss``, ``val_<term>``, ``val_wall``;
         ``stop`` says why the loop ended.
     """
@@ -257,12 +258,12 @@ def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path
             cached = None
             loss = float(sv.loss)
             ok = math.isfinite(loss) and _finite(sv.grad)
-            rejected, length, done = False, 0.0, False
+            rejected, length, done, after = False, 0.0, False, loss
             if ok and ls:
                 upd, new_state = opt.update(sv.grad, state, raw)
                 cand, length, j, f = _line_search(problem, raw, upd, loss, radius, ls)
                 if cand is not None:
-                    raw, state, moves = cand, new_state, moves + 1
+                    raw, state, moves, after = cand, new_state, moves + 1, f
                     radius = length * (2.0 if j == ls - 1 else 1.0)
                 else:
                     rejected, length = True, 0.0
@@ -299,6 +300,8 @@ def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path
             hist["skipped"].append(0 if ok else 1)
             hist["rejected"].append(int(rejected))
             hist["radius"].append(length)
+            if ls:  # the training loss of the iterate after this step (the search computed it)
+                hist.setdefault("loss_after", []).append(after if math.isfinite(after) else None)
             hist["wall"].append(wall0 + time.time() - t0)
             val = None
             out_of_time = wall0 + time.time() - t0 > cfg.budget_seconds

@@ -110,16 +110,28 @@ def write_figures(out, history, *, nominal_before, nominal_after, bands) -> None
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     w0 = float(history.get("widening_wall", 0.0))
-    bx.semilogy(w0 + np.asarray(history["wall"]), nan(history["loss"]),
+    loss = nan(history["loss"])
+    if history.get("loss_after") and loss:
+        # θ_0 from the end of the widening; each later iterate from the end of its step.
+        bx.step(np.r_[w0, w0 + np.asarray(history["wall"])], [loss[0]] +
+                nan(history["loss_after"]), where="post",
                 label="widening, then gradient (training batch)")
-    fair = history.get("fair_baseline")
-    if fair:
-        bx.step(w0 + np.asarray(fair["wall"]), fair["train"], where="post",
-                label="fair baseline: widening, then random search (best so far)")
-    base = history.get("baseline")
-    if base:
-        bx.step(base["wall"], base["train"], where="post",
-                label="paper-start baseline: random search only (best so far)")
+    else:
+        bx.semilogy(w0 + np.asarray(history["wall"]), loss,
+                    label="widening, then gradient (training batch)")
+
+    def searched(h, offset, label):
+        end = h.get("end", h["wall"][-1])
+        bx.step(offset + np.r_[h["wall"], end], h["train"] + h["train"][-1:], where="post",
+                label=label)
+
+    if history.get("fair_baseline"):
+        searched(history["fair_baseline"], w0,
+                 "fair baseline: widening, then random search (best so far)")
+    if history.get("baseline"):
+        searched(history["baseline"], 0.0,
+                 "paper-start baseline: random search only (best so far)")
+    bx.set_yscale("log")
     if w0:
         bx.axvline(w0, color="0.5", lw=0.8, ls=":")
     bx.set_xlabel("wall time since the start [s] (compilation included; dotted: widening done)")
