@@ -175,11 +175,8 @@ class TuningProblem:
 
     def _train_losses(self, raws, train: Realizations):
         def one(raw):
-            gains = to_gains(self.par, raw)
-            m = jax.vmap(lambda r: rollout_metrics(self.train_loop, gains, r,
-                                                   settle_time=self.weights.settle_time))(train)
-            loss, _ = batch_objective(m, self.weights)
-            return loss
+            m = self._forward(to_gains(self.par, raw), train, "train")
+            return batch_objective(m, self.weights)[0]
 
         return jax.vmap(one)(raws)
 
