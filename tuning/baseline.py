@@ -74,7 +74,8 @@ def random_search(problem, raw0: dict, budget_seconds: float, *, sigma: float = 
         seed: PRNG seed.
 
     Returns:
-        dict with ``raw`` (best θ), ``train`` (its training objective), ``validation``,
+        dict with ``raw`` (best θ), ``train`` (its training objective), ``validation``
+        (with ``validation_terms`` and the per-realization ``validation_metrics``),
         ``evaluations`` (candidates scored), ``history`` (``wall``, ``train`` of accepted
         points, ``end``: the search's last instant) and ``wall``.
     """
@@ -111,6 +112,7 @@ def random_search(problem, raw0: dict, budget_seconds: float, *, sigma: float = 
     if progress and tty:
         print()
     hist["end"] = time.time() - t0
-    val, terms, _ = problem.raw_objective(best)
+    val, terms, metrics = problem.raw_objective(best)
     return {"raw": best, "train": fbest, "validation": val, "validation_terms": terms,
-            "evaluations": evals, "history": hist, "wall": time.time() - t0}
+            "validation_metrics": metrics, "evaluations": evals, "history": hist,
+            "wall": time.time() - t0}

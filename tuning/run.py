@@ -252,10 +252,10 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     rows.append(metric_row("widened ς only (stage 1, no gradient)", v, m))
     v, _, m = pb.objective(res.gains)
     rows.append(metric_row(f"tuned {controller} (widening + gradient)", v, m))
-    v, _, m = pb.objective(to_gains(par, fair["raw"]))
-    rows.append(metric_row("fair baseline: widening + random search", v, m))
-    v, _, m = pb.objective(to_gains(par, base["raw"]))
-    rows.append(metric_row("paper-start baseline: random search only", v, m))
+    rows.append(metric_row("fair baseline: widening + random search", fair["validation"],
+                           fair["validation_metrics"]))
+    rows.append(metric_row("paper-start baseline: random search only", base["validation"],
+                           base["validation_metrics"]))
     # Figures.
     if progress:
         print("figures ...", flush=True)
