@@ -138,7 +138,11 @@ def _progress(i, steps, loss, terms, val, best, elapsed):
 
 
 def _line_search(problem, raw, upd, loss, radius, k):
-    """Try ``raw + l · upd/||upd||`` at :func:`trial_lengths`; ``(best θ or None, l, j, f)``."""
+    """Try ``raw + l · upd/||upd||`` at :func:`trial_lengths`.
+
+    Returns ``(θ, l, j, f)``: the best trial, its length, index and training loss, or
+    ``(None, 0.0, j, f)`` when no trial lowers ``loss`` (``j = -1``: no usable direction).
+    """
     leaves = jax.tree_util.tree_leaves(upd)
     norm = math.sqrt(sum(float(jnp.sum(jnp.square(u))) for u in leaves))
     if not (math.isfinite(norm) and norm > 0):
@@ -151,7 +155,7 @@ def _line_search(problem, raw, upd, loss, radius, k):
     j = int(np.argmin(fs))
     if fs[j] < loss:
         return {name: cands[name][j] for name in raw}, float(lengths[j]), j, float(fs[j])
-    return None, float(lengths[0]), j, float(fs[j])
+    return None, 0.0, j, float(fs[j])
 
 
 def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path | None = None,
@@ -266,7 +270,7 @@ def tune(problem, raw0: dict, cfg: TuneConfig = TuneConfig(), *, out: str | Path
                     raw, state, moves, after = cand, new_state, moves + 1, f
                     radius = length * (2.0 if j == ls - 1 else 1.0)
                 else:
-                    rejected, length = True, 0.0
+                    rejected = True
                     state = opt.init(raw)  # restart the moments from the plain gradient
                     radius = float(trial_lengths(radius, ls)[0]) / 2
                     cached = sv

@@ -226,7 +226,7 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
         return {"interrupted": True}
     # Fair baseline: the same start as the gradient (the widened gains), its wall time; as
     # many candidates per batched call as the line search tries.
-    pop = ocfg.line_search or 6
+    pop = ocfg.line_search or TuneConfig._field_defaults["line_search"]
     if progress:
         print(f"fair baseline: random search from the widened gains, {adam_wall:.0f} s "
               "(the gradient's time):")

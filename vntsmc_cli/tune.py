@@ -15,10 +15,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--budget-seconds", type=float, default=200.0,
                    help="tuning budget [s]: a third for the gradient stage (ς widening + "
                         "gradient descent), then random search from the widened gains for the "
-                        "gradient's time "
-                        "(fair baseline) and from the initial gains for the whole stage's "
-                        "time (paper-start baseline); default 200; validation and figures "
-                        "add ~30-60 s")
+                        "gradient's time (fair baseline) and from the initial gains for the "
+                        "whole stage's time (paper-start baseline); default 200; validation "
+                        "and figures add ~30-60 s")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="results/tune")
     p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.json")
