@@ -10,6 +10,7 @@ import pytest
 from vntsmc_jax import get_scenario
 from vntsmc_jax._trig import sincos
 from vntsmc_jax.plants.arm2dof import PAPER_TRUE_PARAMS, mass_matrix
+from vntsmc_jax.plants.arm2dof import payload_params
 from vntsmc_jax.uncertainty import (
     DisturbanceParams,
     ParamSpread,
@@ -18,7 +19,6 @@ from vntsmc_jax.uncertainty import (
     default_uncertainty,
     disturbance_torque,
     load_uncertainty,
-    payload_params,
     sample_realizations,
     uncertainty_from_dict,
 )

@@ -120,11 +120,7 @@ def default_horizons(scenario, cfg: dict | None = None) -> tuple[float, float, f
     (2.0, 4.0, 0.5)
     """
     cfg = cfg or {}
-    if scenario.name == "arm":
-        th, vh, st = 2.0, 4.0, 0.5
-    else:
-        T = float(scenario.horizon)
-        th, vh, st = T / 2, T / 2, T / 10
+    th, vh, st = scenario.tuning_defaults()
     st = cfg.get("weights", {}).get("settle_time", st)
     return (float(cfg.get("train_horizon", th)), float(cfg.get("validate_horizon", vh)),
             float(st))
@@ -174,10 +170,7 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     if controller not in ("avntsmc", "ntsmc"):
         raise ValueError(f"--controller must be avntsmc or ntsmc, got {controller!r}")
     if init == "paper":
-        name = "AVNTSMC" if controller == "avntsmc" else "NTSMC2"
-        if name not in sc.gains:
-            raise ValueError(f"scenario {plant!r} has no {name} gains; pass --init FILE")
-        g0 = sc.gains[name]
+        g0 = sc.gains[sc.preset(controller)]
     else:
         g0 = load_gains(init, n=sc.plant.n)
         if (controller == "ntsmc") != (type(g0).__name__ == "NTSMCGains"):

@@ -40,10 +40,11 @@ def run(args) -> int:
     if args.realizations < 1:
         raise ValueError("--realizations must be >= 1")
     sc = vj.get_scenario(args.plant)
+    horizon, settle = sc.study_defaults()
     if args.horizon is None:
-        args.horizon = 4.0 if sc.name == "arm" else float(sc.horizon)
+        args.horizon = horizon
     if args.settle_time is None:
-        args.settle_time = 1.5 if sc.name == "arm" else args.horizon / 2
+        args.settle_time = settle if args.horizon == horizon else args.horizon / 2
     unc = (vj.load_uncertainty(args.config, sc) if args.config else vj.default_uncertainty(sc))
     controllers = {}
     for name in args.controller or ([] if args.gains else list(sc.gains)):

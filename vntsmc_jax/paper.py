@@ -14,7 +14,9 @@ from ._gains import avntsmc_gains, ntsmc_gains
 from ._plant import PlantState
 from ._reference import sinusoid
 from ._rollout import ClosedLoop
-from .plants.arm2dof import PAPER_MODEL_PARAMS, PAPER_TRUE_PARAMS, two_link_arm
+from ._scenario import Scenario, TuningDefaults
+from .plants.arm2dof import PAPER_MODEL_PARAMS, PAPER_TRUE_PARAMS, arm_payload, two_link_arm
+from .uncertainty import Noise, ParamSpread, Payload, Sinusoid, Uncertainty
 
 __all__ = [
     "CONTROLLERS",
@@ -24,6 +26,7 @@ __all__ = [
     "SAMPLING_PERIOD",
     "SATURATION",
     "TRUE_PARAMS",
+    "UNCERTAINTY",
     "X0",
     "arguments",
     "closed_loop",
@@ -88,9 +91,24 @@ def arguments(name_or_gains="AVNTSMC"):
     return gains, TRUE_PARAMS, MODEL_PARAMS, X0
 
 
-def _scenario():
-    from .scenarios import Scenario
+#: The arm's default uncertainty model (``vntsmc study``, ``vntsmc tune``), starting from the
+#: paper's true params, with the paper's k4 = 97 model error kept in the controller's model:
+#: k1, k2, k3, k5 ±10 % and k4 ±20 % uniform (one factor each), a payload ``U(0, 0.2)`` kg on
+#: link 2 (P1), initial angles ±0.1 rad and rates ±0.2 rad/s uniform, a sinusoidal
+#: disturbance torque (amplitude ``U(0, [2, 1])`` N·m, 0.5-5 Hz), band-limited noise torque
+#: (σ = [0.5, 0.2] N·m, 20 Hz), no measurement noise.
+UNCERTAINTY = Uncertainty(
+    true_params=(ParamSpread("k1", 0.1), ParamSpread("k2", 0.1), ParamSpread("k3", 0.1),
+                 ParamSpread("k4", 0.2), ParamSpread("k5", 0.1)),
+    payload=Payload(0.2),
+    x1_spread=(0.1, 0.1),
+    x2_spread=(0.2, 0.2),
+    sinusoid=Sinusoid((2.0, 1.0), (0.5, 5.0), 1),
+    noise=Noise((0.5, 0.2), 20.0, 8),
+)
 
+
+def _scenario() -> Scenario:
     return Scenario(
         name="arm",
         plant=two_link_arm(),
@@ -104,6 +122,19 @@ def _scenario():
         gains=dict(GAINS),
         default_controller="AVNTSMC",
         description="the paper's 2-DOF manipulator (48), k4 model error, ±80 N·m, Ts = 0.5 ms",
+        # NTSMC2 is the paper's NTSMC that tracks at 0.5 ms (``vntsmc reproduce``).
+        default_ntsmc="NTSMC2",
+        default_avntsmc="AVNTSMC",
+        uncertainty=UNCERTAINTY,
+        payload=arm_payload,
+        # The transient is over in ~1.5 s; 4 s shows two periods of the reference.
+        study_horizon=4.0,
+        study_settle_time=1.5,
+        tuning=TuningDefaults(train_horizon=2.0, validate_horizon=4.0, settle_time=0.5),
+        dof_names=("joint 1", "joint 2"),
+        x1_unit="rad",
+        u_unit="N·m",
+        error_limit=0.6,
     )
 
 

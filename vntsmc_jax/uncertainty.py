@@ -81,14 +81,13 @@ __all__ = [
     "disturbance_torque",
     "load_uncertainty",
     "noisy_measurement",
-    "payload_params",
     "sample_realizations",
     "uncertainty_from_dict",
 ]
 
 Array = jax.Array
 DISTRIBUTIONS = ("uniform", "normal")
-GRAVITY = 9.81
+GRAVITY = 9.81  # default gravity of a Payload [m/s²]
 
 
 class UncertaintyError(ValueError):
@@ -218,22 +217,6 @@ def noisy_measurement(params: MeasurementParams, x: PlantState, k: Array) -> Pla
     return PlantState(x.x1 + params.x1_std * xi[0], x.x2 + params.x2_std * xi[1])
 
 
-def payload_params(params, mass: Array, l1: float, l2: float, g: float = GRAVITY):
-    """Arm params with a point payload ``mass`` at the tip of link 2, by (P1).
-
-    >>> from vntsmc_jax.plants.arm2dof import PAPER_TRUE_PARAMS
-    >>> float(payload_params(PAPER_TRUE_PARAMS, 1.0, 1.0, 2.0).k3)
-    4.76
-    """
-    return params._replace(
-        k1=params.k1 + mass * (l1 * l1 + l2 * l2),
-        k2=params.k2 + mass * l1 * l2,
-        k3=params.k3 + mass * l2 * l2,
-        k4=params.k4 + mass * g * l1,
-        k5=params.k5 + mass * g * l2,
-    )
-
-
 # -- sampling -------------------------------------------------------------------------------
 def _xi(key, shape, distribution, dtype):
     if distribution == "uniform":
@@ -287,9 +270,8 @@ def sample_realizations(uncertainty: Uncertainty, key: Array, num: int, scenario
     (k_true, k_model, k_pay, k_x0, k_sin, k_noise, k_step, k_meas) = jax.random.split(key, 8)
     true_params = _perturb(scenario.true_params, u.true_params, k_true, num)
     if u.payload is not None:
-        l1, l2 = _payload_lengths(u.payload, scenario.true_params)
         mass = jax.random.uniform(k_pay, (num,), dtype, 0.0, u.payload.mass)
-        true_params = payload_params(true_params, mass, l1, l2, u.payload.g)
+        true_params = scenario.payload(true_params, mass, u.payload, scenario.true_params)
     model_params = _perturb(scenario.model_params, u.model_params, k_model, num)
 
     kx1, kx2 = jax.random.split(k_x0)
@@ -347,38 +329,21 @@ def nominal_realizations(scenario, num: int = 1) -> Realizations:
     return sample_realizations(Uncertainty(), jax.random.key(0), num, scenario)
 
 
-def _payload_lengths(p: Payload, nominal) -> tuple[float, float]:
-    k2, k3, k5 = (float(np.asarray(getattr(nominal, f))) for f in ("k2", "k3", "k5"))
-    l1 = p.l1 if p.l1 is not None else k2 * p.g / k5
-    l2 = p.l2 if p.l2 is not None else 3.0 * k3 * p.g / (2.0 * k5)
-    return float(l1), float(l2)
-
-
 # -- defaults ---------------------------------------------------------------------------------
 def default_uncertainty(scenario) -> Uncertainty:
-    """The documented default uncertainty model of a scenario.
+    """The documented default uncertainty model of a scenario: its ``uncertainty`` field.
 
-    ``"arm"`` (starting from the paper's true params, with the paper's k4 = 97 model error
-    kept in the controller's model): k1, k2, k3, k5 ±10 % and k4 ±20 % uniform (one factor
-    each), a payload ``U(0, 0.2)`` kg on link 2 (P1), initial angles ±0.1 rad and rates
-    ±0.2 rad/s uniform, a sinusoidal disturbance torque (amplitude ``U(0, [2, 1])`` N·m,
-    0.5-5 Hz), band-limited noise torque (σ = [0.5, 0.2] N·m, 20 Hz), no measurement noise.
-
-    ``"spacecraft"``: principal inertia ±10 % uniform (one factor per axis), products of
-    inertia and the constant body torque ±50 %, attitude σ ±0.02 and rates ±0.01 rad/s
-    uniform, a slow sinusoidal torque (amplitude ``U(0, [0.05, 0.02, 0.01])`` N·m,
-    0.01-0.1 Hz), band-limited noise torque (σ = [0.005, 0.002, 0.001] N·m, 1 Hz) and
-    star-tracker/gyro-level measurement noise (σ 1e-5 on σ and on ω).
-
-    Any other scenario: ±10 % uniform on every true-params field, ±0.05 on ``x1`` and no
-    disturbance (register a better default with :data:`DEFAULTS`).
+    A scenario without one gets ±10 % uniform on every true-params field and ±0.05 on
+    ``x1``, no disturbance.  The arm's and the spacecraft's defaults are documented where
+    they are defined (:data:`vntsmc_jax.paper.UNCERTAINTY`,
+    :data:`vntsmc_jax.plants.spacecraft.UNCERTAINTY`).
 
     >>> from vntsmc_jax import get_scenario
     >>> default_uncertainty(get_scenario("arm")).payload.mass
     0.2
     """
-    if scenario.name in DEFAULTS:
-        return DEFAULTS[scenario.name](scenario)
+    if getattr(scenario, "uncertainty", None) is not None:
+        return scenario.uncertainty
     fields = getattr(scenario.true_params, "_fields", ())
     n = scenario.plant.n
     return Uncertainty(
@@ -386,37 +351,6 @@ def default_uncertainty(scenario) -> Uncertainty:
         x1_spread=(0.05,) * n,
     )
 
-
-def _arm_default(scenario) -> Uncertainty:
-    del scenario
-    return Uncertainty(
-        true_params=(ParamSpread("k1", 0.1), ParamSpread("k2", 0.1), ParamSpread("k3", 0.1),
-                     ParamSpread("k4", 0.2), ParamSpread("k5", 0.1)),
-        payload=Payload(0.2),
-        x1_spread=(0.1, 0.1),
-        x2_spread=(0.2, 0.2),
-        sinusoid=Sinusoid((2.0, 1.0), (0.5, 5.0), 1),
-        noise=Noise((0.5, 0.2), 20.0, 8),
-    )
-
-
-def _spacecraft_default(scenario) -> Uncertainty:
-    del scenario
-    return Uncertainty(
-        true_params=(ParamSpread("inertia", 0.1, independent=True),
-                     ParamSpread("products", 0.5, independent=True),
-                     ParamSpread("bias_torque", 0.5, independent=True)),
-        x1_spread=(0.02, 0.02, 0.02),
-        x2_spread=(0.01, 0.01, 0.01),
-        sinusoid=Sinusoid((0.05, 0.02, 0.01), (0.01, 0.1), 1),
-        noise=Noise((0.005, 0.002, 0.001), 1.0, 8),
-        x1_std=(1e-5, 1e-5, 1e-5),
-        x2_std=(1e-5, 1e-5, 1e-5),
-    )
-
-
-#: scenario name -> ``scenario -> Uncertainty``, the per-scenario defaults.
-DEFAULTS = {"arm": _arm_default, "spacecraft": _spacecraft_default}
 
 
 # -- validation and files ---------------------------------------------------------------------
@@ -467,10 +401,9 @@ def validate_uncertainty(u: Uncertainty, scenario) -> None:
         for sp in getattr(u, group):
             _check_spread(sp, params, group)
     if u.payload is not None:
-        fields = getattr(scenario.true_params, "_fields", ())
-        if not all(f in fields for f in ("k1", "k2", "k3", "k4", "k5")):
+        if getattr(scenario, "payload", None) is None:
             raise UncertaintyError(
-                f"payload is an arm option; scenario {scenario.name!r} has params {fields}")
+                f"payload: scenario {scenario.name!r} has no payload model (the arm has one)")
         _number(u.payload.mass, "payload.mass")
     if u.initial_distribution not in DISTRIBUTIONS:
         raise UncertaintyError(f"initial_state.distribution must be one of {DISTRIBUTIONS}")

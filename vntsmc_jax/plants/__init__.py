@@ -28,11 +28,3 @@ from .spacecraft import (
     spacecraft_scenario as spacecraft_scenario,
 )
 
-
-def _register():
-    from ..scenarios import register_scenario
-
-    register_scenario("spacecraft", spacecraft_scenario)
-
-
-_register()

@@ -151,3 +151,42 @@ def arm_energy(params: ArmParams, q: Array, dq: Array) -> Array:
     """Total energy ``½ q'ᵀ M q' - k4 cos q1 - k5 cos(q1 + q2)`` (SPEC 8)."""
     M = mass_matrix(params, q)
     return 0.5 * dq @ M @ dq - params.k4 * jnp.cos(q[0]) - params.k5 * jnp.cos(q[0] + q[1])
+
+
+#: Gravity used by the payload model [m/s²].
+GRAVITY = 9.81
+
+
+def payload_params(params, mass: Array, l1: float, l2: float, g: float = GRAVITY):
+    """Arm params with a point payload ``mass`` at the tip of link 2, by (P1).
+
+        Δk1 = m (l1² + l2²),  Δk2 = m l1 l2,  Δk3 = m l2²,  Δk4 = m g l1,  Δk5 = m g l2
+
+    >>> float(payload_params(PAPER_TRUE_PARAMS, 1.0, 1.0, 2.0).k3)
+    4.76
+    """
+    return params._replace(
+        k1=params.k1 + mass * (l1 * l1 + l2 * l2),
+        k2=params.k2 + mass * l1 * l2,
+        k3=params.k3 + mass * l2 * l2,
+        k4=params.k4 + mass * g * l1,
+        k5=params.k5 + mass * g * l2,
+    )
+
+
+def payload_lengths(spec, nominal) -> tuple[float, float]:
+    """Link lengths of (P1): ``spec.l1``/``spec.l2``, or ``k2 g / k5`` and ``3 k3 g / (2 k5)``
+    of the nominal true params (link 2 as a uniform rod)."""
+    import numpy as np
+
+    k2, k3, k5 = (float(np.asarray(getattr(nominal, f))) for f in ("k2", "k3", "k5"))
+    l1 = spec.l1 if spec.l1 is not None else k2 * spec.g / k5
+    l2 = spec.l2 if spec.l2 is not None else 3.0 * k3 * spec.g / (2.0 * k5)
+    return float(l1), float(l2)
+
+
+def arm_payload(params, mass: Array, spec, nominal=PAPER_TRUE_PARAMS):
+    """The arm scenario's payload physics: ``params`` with a point ``mass`` at the tip of
+    link 2 (:func:`payload_params`, lengths :func:`payload_lengths` of ``nominal``)."""
+    l1, l2 = payload_lengths(spec, nominal)
+    return payload_params(params, mass, l1, l2, spec.g)
