@@ -9,11 +9,11 @@ import pytest
 
 from vntsmc_jax import get_scenario
 from vntsmc_jax._trig import sincos
-from vntsmc_jax.plants.arm2dof import PAPER_TRUE_PARAMS, mass_matrix
-from vntsmc_jax.plants.arm2dof import payload_params
+from vntsmc_jax.plants.arm2dof import PAPER_TRUE_PARAMS, mass_matrix, payload_params
 from vntsmc_jax.uncertainty import (
     DisturbanceParams,
     ParamSpread,
+    Step,
     Uncertainty,
     UncertaintyError,
     default_uncertainty,
@@ -39,6 +39,24 @@ def test_same_key_bit_identical_and_other_key_differs():
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x, y)
     assert any(not np.array_equal(x, y) for x, y in zip(a, c, strict=True))
+
+
+def test_realization_depends_on_key_and_index_alone():
+    """Rows 6..9 of a batch of 10 equal a batch of 4 drawn from start=6, bit for bit."""
+    u = default_uncertainty(SC)._replace(
+        step=Step((1.0, 0.5)), x1_std=(1e-4, 1e-4),
+        model_params=(ParamSpread("k4", 0.1, "normal"),))
+    whole = _leaves(sample_realizations(u, jax.random.key(5), 10, SC))
+    part = _leaves(sample_realizations(u, jax.random.key(5), 4, SC, start=6))
+    head = _leaves(sample_realizations(u, jax.random.key(5), 3, SC))
+    for w, p, h in zip(whole, part, head, strict=True):
+        np.testing.assert_array_equal(w[6:], p)
+        np.testing.assert_array_equal(w[:3], h)
+    # every row is a different draw
+    k4 = np.asarray(sample_realizations(u, jax.random.key(5), 10, SC).true_params.k4)
+    assert len(np.unique(k4)) == 10
+    with pytest.raises(UncertaintyError, match="indices"):
+        sample_realizations(u, jax.random.key(5), 4, SC, start=-1)
 
 
 def test_multiplicative_spreads_stay_in_their_support():
