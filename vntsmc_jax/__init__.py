@@ -56,6 +56,14 @@ from ._rollout import LoopCarry as LoopCarry  # noqa: E402
 from ._rollout import StepRecord as StepRecord  # noqa: E402
 from ._rollout import Trajectory as Trajectory  # noqa: E402
 from ._rollout import simulate as simulate  # noqa: E402
+from ._schedule import Schedule as Schedule  # noqa: E402
+from ._schedule import ScheduledGains as ScheduledGains  # noqa: E402
+from ._schedule import ScheduledState as ScheduledState  # noqa: E402
+from ._schedule import basis as schedule_basis  # noqa: E402, F401
+from ._schedule import controller_schedule as controller_schedule  # noqa: E402
+from ._schedule import gains_at as gains_at  # noqa: E402
+from ._schedule import scheduled as scheduled  # noqa: E402
+from ._schedule import scheduled_gains as scheduled_gains  # noqa: E402
 from ._sharding import shard_batch as shard_batch  # noqa: E402
 from ._sharding import unpad as unpad  # noqa: E402
 from ._summary import summarize as summarize  # noqa: E402

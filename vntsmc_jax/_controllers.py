@@ -33,6 +33,7 @@ from ._linalg import MATRIX_NORMS, diag_norm, matrix_norm, safe_norm
 from ._plant import Plant, PlantState
 from ._powers import abs_pow, sig
 from ._reference import ReferenceSample
+from ._schedule import ScheduledGains, scheduled
 
 __all__ = ["Controller", "ControllerState", "LawInfo", "avntsmc", "controller_for", "ntsmc",
            "sliding_surface"]
@@ -253,12 +254,15 @@ def avntsmc(plant: Plant, *, norm: str = "2", coriolis_velocity: str = "measured
 
 def controller_for(gains, plant: Plant, **options) -> Controller:
     """The controller matching a gains pytree: :func:`avntsmc` for :class:`AVNTSMCGains`,
-    :func:`ntsmc` for :class:`NTSMCGains`, with ``options`` passed on.
+    :func:`ntsmc` for :class:`NTSMCGains`, with ``options`` passed on; for
+    :class:`~vntsmc_jax._schedule.ScheduledGains`, the base gains' law on their schedule.
 
     >>> from vntsmc_jax import paper
     >>> from vntsmc_jax.plants import two_link_arm
     >>> controller_for(paper.GAINS["NTSMC1"], two_link_arm()).kind
     'ntsmc'
     """
+    if isinstance(gains, ScheduledGains):  # the law of the base gains, on their schedule
+        return scheduled(controller_for(gains.base, plant, **options), gains.schedule)
     law = avntsmc if isinstance(gains, AVNTSMCGains) else ntsmc
     return law(plant, **options)

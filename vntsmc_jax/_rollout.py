@@ -29,6 +29,7 @@ from ._gains import AVNTSMCGains, GainsError, NTSMCGains, validate_gains
 from ._integrators import make_integrator
 from ._plant import Plant, PlantState, check_plant
 from ._reference import ReferenceSample
+from ._schedule import ScheduledGains, check_scheduled_inputs, controller_schedule
 
 __all__ = ["ClosedLoop", "LoopCarry", "StepRecord", "Trajectory", "simulate"]
 
@@ -269,7 +270,9 @@ class ClosedLoop:
     def check_inputs(self, gains, x0, model_params=None) -> None:
         """Raise a clear error for gains or an initial state that cannot run."""
         want = {"ntsmc": NTSMCGains, "avntsmc": AVNTSMCGains}[self.controller.kind]
-        if not isinstance(gains, want):
+        if isinstance(gains, ScheduledGains) or controller_schedule(self.controller) is not None:
+            check_scheduled_inputs(self.controller, gains, want)
+        elif not isinstance(gains, want):
             raise GainsError(
                 f"controller {self.controller.name!r} needs {want.__name__}, got {type(gains).__name__}"
             )
