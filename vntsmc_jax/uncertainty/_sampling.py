@@ -164,13 +164,13 @@ def _one(u: Uncertainty, scenario, key) -> Realizations:
                         _disturbance(u, k_sin, k_noise, k_step, n, dtype), meas)
 
 
-def realization_keys(key: Array, num: int, start: int = 0) -> Array:
+def realization_keys(key: Array, num: int, start=0) -> Array:
     """The keys of realizations ``start .. start + num - 1``: ``fold_in(key, i)``.
 
     Args:
         key: the study's PRNG key (typed ``jax.random.key`` or raw ``PRNGKey``).
         num: number of rows ``B``.
-        start: index of the first row.
+        start: index of the first row (an int, or a traced integer under ``jit``).
 
     Returns:
         (B,) keys (typed), or (B, 2) raw keys for a raw ``key``.
@@ -179,12 +179,16 @@ def realization_keys(key: Array, num: int, start: int = 0) -> Array:
     >>> realization_keys(jax.random.key(0), 3, start=5).shape
     (3,)
     """
-    num, start = int(num), int(start)
+    if isinstance(start, int | np.integer):
+        _check_rows(int(start), int(num))
+    index = jnp.asarray(start, jnp.uint32) + jnp.arange(int(num), dtype=jnp.uint32)
+    return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, index)
+
+
+def _check_rows(start: int, num: int) -> None:
     if start < 0 or start + num > MAX_INDEX:
         raise UncertaintyError(
             f"realization indices must lie in [0, {MAX_INDEX}), got {start}..{start + num - 1}")
-    index = np.arange(start, start + num, dtype=np.uint32)
-    return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, index)
 
 
 def sample_realizations(uncertainty: Uncertainty, key: Array, num: int, scenario, *,
@@ -193,6 +197,8 @@ def sample_realizations(uncertainty: Uncertainty, key: Array, num: int, scenario
 
     Row ``b`` is realization ``start + b``, drawn from ``fold_in(key, start + b)`` alone:
     the same key gives bit-identical rows whatever ``num`` and however the rows are split.
+    (Called eagerly, every operation runs elementwise on its own; inside ``jit`` XLA may
+    fuse them and round the last bit differently, so draw the rows of one study one way.)
 
     Args:
         uncertainty: the description (see :func:`default_uncertainty`, :func:`load_uncertainty`).
@@ -217,7 +223,7 @@ def sample_realizations(uncertainty: Uncertainty, key: Array, num: int, scenario
     num = int(num)
     if num < 1:
         raise UncertaintyError(f"number of realizations must be >= 1, got {num}")
-    keys = realization_keys(key, num, start)
+    keys = realization_keys(key, num, int(start))
     return jax.vmap(lambda k: _one(uncertainty, scenario, k))(keys)
 
 
