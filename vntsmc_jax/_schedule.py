@@ -32,13 +32,16 @@ import numpy as np
 
 from ._gains import AVNTSMCGains, GainsError, NTSMCGains
 
-__all__ = ["SCHEDULABLE", "VARIABLES", "Schedule", "ScheduledGains", "ScheduledState", "basis",
-           "controller_schedule", "gains_at", "scheduled", "scheduled_gains"]
+__all__ = ["ERROR_FLOOR", "SCHEDULABLE", "VARIABLES", "Schedule", "ScheduledGains",
+           "ScheduledState", "basis", "controller_schedule", "gains_at", "scheduled",
+           "scheduled_gains"]
 
 Array = jax.Array
 
 #: Scheduling variables.
 VARIABLES = ("time", "error")
+#: Default lower limit of ``|ε_i(0)|`` of the error variable, in ``x1`` units.
+ERROR_FLOOR = 1e-3
 #: Gains that may be scheduled, per law (p and q are discrete; the initial b̂ is a state).
 SCHEDULABLE = {
     NTSMCGains: ("lam", "varsigma", "b1", "b2", "b3"),
@@ -257,7 +260,7 @@ class ScheduledState(NamedTuple):
         return self.inner.b_hat
 
 
-def scheduled(controller, schedule: Schedule, *, error_floor: float = 1e-3):
+def scheduled(controller, schedule: Schedule, *, error_floor: float = ERROR_FLOOR):
     """``controller`` with its gains evaluated on ``schedule`` at every control instant.
 
     ``init(gains)`` starts the wrapped law from ``gains.base`` (the adaptive law's b̂(0) is
