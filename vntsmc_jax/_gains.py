@@ -179,8 +179,8 @@ def gains_to_dict(gains) -> dict:
     """The public JSON-able form of a gains pytree, scheduled or not (see module docs).
 
     >>> from vntsmc_jax import paper
-    >>> gains_to_dict(paper.GAINS["NTSMC1"])["b1"]
-    0.8
+    >>> gains_to_dict(paper.GAINS["NTSMC1"])["p"]
+    [9, 9]
     """
     from ._schedule import ScheduledGains
 
