@@ -274,7 +274,8 @@ def saturated_problem():
 def test_default_gradient_is_exact_where_the_torque_saturates(saturated_problem):
     pb = saturated_problem()  # the defaults: exact saturation gradient, grad_eps = 0
     raw = to_raw(pb.par)
-    assert float(np.mean(pb.metrics(pb.par.template, pb.train, "train").sat_frac)) > 0.05
+    sat = pb.metrics(pb.par.template, pb.train, "train").saturated_fraction
+    assert float(np.mean(np.max(sat, axis=-1))) > 0.05  # joint 1 saturates
     rows = gradient_check(pb, raw, h=1e-5, verbose=False)
     big = [r for r in rows if abs(r["finite_difference"]) > 1e-4]
     assert len(big) >= 5

@@ -1,14 +1,16 @@
 """A tuning problem: scenario, parameterization, loops, realizations and the objective.
 
-:class:`TuningProblem` owns two closed loops built from the same scenario: a training
-loop (horizon ``train_horizon``, gradient surrogates on) and an evaluation loop
-(``validate_horizon``, exact).  Forward simulations are identical; the surrogates
-touch gradients only.
+:class:`TuningProblem` owns two closed loops built from the same scenario by
+:func:`~vntsmc_jax.study_loop`: a training loop (horizon ``train_horizon``, optional
+gradient surrogates) and an evaluation loop (``validate_horizon``, exact).  Forward
+simulations are identical; the surrogates touch gradients only.  Both run through the
+engine's one scan driver and metrics (:func:`~vntsmc_jax.run_metrics`); the objective is
+:func:`~tuning.objective.loss_terms` of those metrics.
 
 Gradient (per step of the optimizer):
 
 1. per realization b: ``(ℓ_b, g_b) = value_and_grad(ℓ)(θ)`` (``vmap``), through the
-   checkpointed, optionally truncated scan of :func:`~tuning.objective.rollout_metrics`;
+   checkpointed, optionally truncated scan of :func:`~vntsmc_jax.run_metrics`;
 2. realizations whose ``ℓ_b`` or ``g_b`` is not finite are dropped (counted);
 3. optionally each ``g_b`` is clipped to norm ``per_realization_clip``;
 4. ``g = Σ ω_b g_b / Σ ω_b`` over the kept b, with ``ω`` the risk weights (mean or CVaR).
@@ -22,10 +24,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vntsmc_jax import ClosedLoop, study_loop
-from vntsmc_jax.uncertainty import Realizations, disturbance_torque, noisy_measurement
+from vntsmc_jax import AVNTSMCGains, Metrics, run_metrics, study_loop
+from vntsmc_jax.uncertainty import Realizations
 
-from .objective import Metrics, Weights, batch_objective, loss_terms, risk_weights, rollout_metrics
+from .objective import Weights, batch_objective, loss_terms, metrics_config, risk_weights
 from .parameterization import Parameterization, to_gains
 
 __all__ = ["GradientOptions", "StepValue", "TuningProblem", "take"]
@@ -53,28 +55,6 @@ class GradientOptions(NamedTuple):
     grad_eps: float = 0.0  # gradient-only smoothing of the fractional powers (0: exact)
     saturation: str = "exact"  # saturation gradient: "exact" or "straight_through"
     per_realization_clip: float = 0.0  # clip each realization's gradient norm (0: off)
-    varsigma_floor: float = 0.0  # boundary-layer surrogate: gradients as if ς + floor (0: off)
-
-
-def surrogate_controller(controller, varsigma_floor: float):
-    """``controller`` whose forward output is exact but whose gradient is the law's at ς + floor.
-
-    ``u = u_s + stop_gradient(u - u_s)`` with ``u_s`` the law (47) evaluated with the
-    boundary layer ``ς + varsigma_floor``; the same for the adaptive state.  The thin
-    layer of the paper (ς = 0.001) makes the sampled loop's one-step Jacobian expand by
-    orders of magnitude; the thicker layer bounds it while the simulation stays exact.
-    """
-    if not varsigma_floor:
-        return controller
-
-    def step(gains, state, x, ref, model, dt):
-        u, st, info = controller.step(gains, state, x, ref, model, dt)
-        smooth = gains._replace(varsigma=gains.varsigma + varsigma_floor)
-        us, sts, _ = controller.step(smooth, state, x, ref, model, dt)
-        mix = lambda a, b: b + jax.lax.stop_gradient(a - b)  # noqa: E731
-        return mix(u, us), jax.tree_util.tree_map(mix, st, sts), info
-
-    return controller._replace(step=step)
 
 
 class StepValue(NamedTuple):
@@ -111,32 +91,32 @@ class TuningProblem:
         self.train, self.validate = train, validate
         self.gradient = gradient
         g0 = par.template
-        opts = {"grad_eps": gradient.grad_eps} if gradient.grad_eps else {}
-        ctrl = surrogate_controller(scenario.controller(g0, **opts), gradient.varsigma_floor)
-        self.train_loop = ClosedLoop(
-            scenario.plant, ctrl, scenario.reference, horizon=train_horizon,
-            sampling_period=scenario.sampling_period, saturation=scenario.saturation,
-            checkpoint=True, saturation_gradient=gradient.saturation,
-            disturbance=disturbance_torque,
-            measurement=noisy_measurement if measurement_noise else None)
+        opts = {"grad_eps": gradient.grad_eps} if gradient.grad_eps else None
         self.measurement_noise = bool(measurement_noise)
+        self.train_loop = study_loop(scenario, g0, horizon=train_horizon,
+                                     measurement_noise=self.measurement_noise,
+                                     controller_options=opts,
+                                     saturation_gradient=gradient.saturation)
         self.eval_loop = study_loop(scenario, g0, horizon=validate_horizon,
                                     measurement_noise=self.measurement_noise)
         self._eval_loops = {par.kind: self.eval_loop}
         self.validate_horizon = validate_horizon
-        W = gradient.truncate
-        if W and self.train_loop.num_steps % W:
-            raise ValueError(f"truncate={W} must divide the {self.train_loop.num_steps} "
-                             "training samples")
+        self.config = metrics_config(self.weights)
+        if int(gradient.truncate) < 0:
+            raise ValueError(f"truncate must be >= 0 samples, got {gradient.truncate}")
         self.chunk = int(chunk)
         self._vg = jax.jit(self._value_and_grad)
         self._fwd = jax.jit(self._forward, static_argnums=(2,))
         self._many = jax.jit(self._train_losses)
 
     # -- training ----------------------------------------------------------------------------
+    def _run(self, loop, gains, real, truncate: int = 0) -> Metrics:
+        return run_metrics(loop, gains, real.true_params, real.model_params, real.x0,
+                           real.disturbance_params, real.measurement_params, self.config,
+                           truncate=truncate)
+
     def _per_realization(self, raw, real):
-        m = rollout_metrics(self.train_loop, to_gains(self.par, raw), real,
-                            settle_time=self.weights.settle_time, truncate=self.gradient.truncate)
+        m = self._run(self.train_loop, to_gains(self.par, raw), real, self.gradient.truncate)
         terms = loss_terms(m, self.weights)
         return sum(terms.values()), terms
 
@@ -194,7 +174,7 @@ class TuningProblem:
     def _loop_for(self, gains, which: str):
         if which == "train":
             return self.train_loop
-        kind = "ntsmc" if type(gains).__name__ == "NTSMCGains" else "avntsmc"
+        kind = "avntsmc" if isinstance(gains, AVNTSMCGains) else "ntsmc"
         if kind not in self._eval_loops:
             self._eval_loops[kind] = study_loop(self.scenario, gains,
                                                 horizon=self.validate_horizon,
@@ -203,8 +183,7 @@ class TuningProblem:
 
     def _forward(self, gains, batch: Realizations, which: str) -> Metrics:
         loop = self._loop_for(gains, which)
-        f = lambda r: rollout_metrics(loop, gains, r, settle_time=self.weights.settle_time)  # noqa: E731
-        return jax.vmap(f)(batch)
+        return jax.vmap(lambda r: self._run(loop, gains, r))(batch)
 
     def metrics(self, gains, batch: Realizations | None = None, which: str = "validate") -> Metrics:
         """Metrics (B, ...) of ``gains`` on ``batch`` (default: the validation set), chunked.

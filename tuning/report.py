@@ -16,9 +16,10 @@ def metric_row(name: str, objective: float, m) -> dict:
     sel = lambda a: np.asarray(a)[ok] if ok.any() else np.asarray(a)  # noqa: E731
     return {
         "name": name, "objective": objective,
-        "mse": sel(m.mse).mean(0).tolist(), "tv": sel(m.tv).mean(0).tolist(),
-        "max_err_p95": np.percentile(sel(m.max_err), 95, axis=0).tolist(),
-        "sat_frac": float(sel(m.sat_frac).mean()), "diverged": int((~ok).sum()),
+        "mse": sel(m.mse_settled).mean(0).tolist(),
+        "tv": sel(m.torque_variation).mean(0).tolist(),
+        "max_err_p95": np.percentile(sel(m.max_error_settled), 95, axis=0).tolist(),
+        "sat_frac": float(sel(m.saturated_fraction).mean()), "diverged": int((~ok).sum()),
         "realizations": int(ok.size),
     }
 
@@ -94,8 +95,11 @@ def comparison_lines(c: dict) -> list:
     return out
 
 
-def write_figures(out, history, *, nominal_before, nominal_after, bands) -> None:
-    """Loss curves, nominal tracking error/torque before/after, validation error bands."""
+def write_figures(out, history, *, nominal_before, nominal_after, bands, scenario) -> None:
+    """Loss curves, nominal tracking error/torque before/after, validation error bands.
+
+    Every degree of freedom of ``scenario`` is drawn, labelled with its DOF names and units.
+    """
     import matplotlib.pyplot as plt
 
     out = Path(out)
@@ -143,35 +147,43 @@ def write_figures(out, history, *, nominal_before, nominal_after, bands) -> None
     fig.savefig(out / "loss_curves.png", dpi=120)
     plt.close(fig)
 
-    fig, axs = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
-    for j in range(2):
+    n = scenario.n
+    names = scenario.dof_labels()
+    xu = f" [{scenario.x1_unit}]" if scenario.x1_unit else ""
+    uu = f" [{scenario.u_unit}]" if scenario.u_unit else ""
+    lim = scenario.error_limit
+    fig, axs = plt.subplots(2, n, figsize=(5.5 * n, 6), sharex=True, squeeze=False)
+    for j in range(n):
         for tr, lab in ((nominal_before, "paper gains"), (nominal_after, "tuned")):
             t = np.asarray(tr.t)
             before = lab == "paper gains"
             style = {"lw": 0.6, "alpha": 0.6} if before else {"lw": 1.4, "zorder": 3}
             axs[0, j].plot(t, np.asarray(tr.e)[:, j], label=lab, **style)
             axs[1, j].plot(t, np.asarray(tr.u)[:, j], label=lab, **style)
-        axs[0, j].set_ylim(-0.6, 0.6)
-        axs[0, j].set_title(f"joint {j + 1} tracking error [rad] (clipped view)")
-        axs[1, j].set_title(f"joint {j + 1} torque [N·m]")
+        if lim is not None:
+            axs[0, j].set_ylim(-lim, lim)
+        axs[0, j].set_title(f"{names[j]} tracking error{xu}" +
+                            (" (clipped view)" if lim is not None else ""))
+        axs[1, j].set_title(f"{names[j]} input{uu}")
         axs[1, j].set_xlabel("t [s]")
         for a in axs[:, j]:
             a.grid(alpha=0.3)
             a.legend(loc="upper right", fontsize=8)
-    fig.suptitle("Nominal plant: paper AVNTSMC gains vs tuned")
+    fig.suptitle("Nominal plant: initial gains vs tuned")
     fig.tight_layout()
     fig.savefig(out / "nominal_before_after.png", dpi=120)
     plt.close(fig)
 
-    fig, axs = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
-    for j in range(2):
+    fig, axs = plt.subplots(1, n, figsize=(5.5 * n, 4), sharex=True, squeeze=False)
+    axs = axs[0]
+    for j in range(n):
         for lab, (t, e) in bands.items():
             ae = np.abs(np.asarray(e)[:, :, j])
             lo, med, hi = np.percentile(ae, [5, 50, 95], axis=0)
             axs[j].semilogy(t, np.maximum(med, 1e-6), label=f"{lab} median")
             axs[j].fill_between(t, np.maximum(lo, 1e-6), np.maximum(hi, 1e-6), alpha=0.25,
                                 label=f"{lab} 5-95 %")
-        axs[j].set_title(f"joint {j + 1}: |e| over validation realizations [rad]")
+        axs[j].set_title(f"{names[j]}: |e| over validation realizations{xu}")
         axs[j].set_xlabel("t [s]")
         axs[j].grid(True, which="both", alpha=0.3)
         axs[j].legend(fontsize=8)

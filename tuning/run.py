@@ -270,7 +270,8 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     hist["fair_baseline"] = fair["history"]
     hist["widening_wall"] = cont_wall
     (out / "history.json").write_text(json.dumps(hist, indent=1))
-    write_figures(out, hist, nominal_before=before, nominal_after=after, bands=bands)
+    write_figures(out, hist, nominal_before=before, nominal_after=after, bands=bands,
+                  scenario=sc)
     wall = time.time() - t_start
     cpu = time.process_time() - cpu_start
     vl = res.history.get("val_loss") or [math.nan]

@@ -45,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    from ._jax_setup import configure_jax
+
+    configure_jax()
     module = importlib.import_module(args._module)
     try:
         return int(module.run(args) or 0)

@@ -2,14 +2,20 @@
 sliding-mode control of n-order nonlinear systems.
 
 The public API is this re-export list.
+
+Precision: importing the library changes no global JAX setting (as in diffrax).  The
+reproduction and the reference checks need float64: enable it before creating arrays with
+``jax.config.update("jax_enable_x64", True)`` or the environment variable
+``JAX_ENABLE_X64=1`` (the ``vntsmc`` command does).  float32 rollouts work too
+(``vntsmc bench --dtype float32``); float64-only paths raise :class:`PrecisionError`.
 """
 
-import jax as _jax
-
-# Reproduction and reference checks need float64 (SPEC; float32 is opt-in).
-_jax.config.update("jax_enable_x64", True)
-
-from . import paper as paper  # noqa: E402
+from . import paper as paper  # noqa: E402, I001
+from ._precision import PrecisionError as PrecisionError  # noqa: E402
+from ._precision import require_float64 as require_float64  # noqa: E402
+from ._metrics import trajectory_metrics as trajectory_metrics  # noqa: E402
+from ._rollout import DriveResult as DriveResult  # noqa: E402
+from ._rollout import drive as drive  # noqa: E402
 from . import plants as plants  # noqa: E402
 from . import scenarios as scenarios  # noqa: E402
 from . import uncertainty as uncertainty  # noqa: E402

@@ -31,7 +31,8 @@ from ._plant import Plant, PlantState, check_plant
 from ._reference import ReferenceSample
 from ._schedule import ScheduledGains, check_scheduled_inputs, controller_schedule
 
-__all__ = ["ClosedLoop", "LoopCarry", "StepRecord", "Trajectory", "simulate"]
+__all__ = ["ClosedLoop", "DriveResult", "LoopCarry", "StepRecord", "Trajectory",
+           "block_size", "drive", "simulate"]
 
 Array = jax.Array
 
@@ -219,6 +220,11 @@ class ClosedLoop:
         x = carry.x  # true state at t_k
         y = x if self.measurement is None else self.measurement(measurement_params, x, k)  # measure
         u_raw, ctrl, info = self.controller.step(gains, carry.ctrl, y, ref, model_params, dt)
+        # The loop runs in the dtype of the state (float32 rollouts stay float32 even when
+        # constants of the reference or the model are float64).
+        dtype = x.x1.dtype
+        u_raw = u_raw.astype(dtype)
+        ctrl = jax.tree_util.tree_map(lambda new, old: new.astype(old.dtype), ctrl, carry.ctrl)
         u = self.saturate(u_raw)  # saturate
         u = jnp.where(carry.diverged, jnp.zeros_like(u), u)
 
@@ -245,26 +251,13 @@ class ClosedLoop:
 
     def rollout(self, gains, true_params, model_params, x0, disturbance_params=None,
                 measurement_params=None) -> Trajectory:
-        """The pure (unjitted, unvalidated) rollout; vmap or differentiate this."""
-        carry = self.init(gains, x0)
+        """The pure (unjitted, unvalidated) recorded rollout; vmap or differentiate this.
 
-        def step(c, k):
-            return self.step(gains, true_params, model_params, disturbance_params, c, k,
-                             measurement_params)
-
-        m = self.record_every
-
-        def block(c, j):
-            c, rec = step(c, j * m)
-            if m > 1:
-                c = jax.lax.fori_loop(1, m, lambda i, cc: step(cc, j * m + i)[0], c)
-            return c, rec
-
-        if self.checkpoint:
-            block = jax.checkpoint(block)
-        blocks = jnp.arange(self.num_steps // m)
-        carry, recs = jax.lax.scan(block, carry, blocks)
-        return Trajectory(*recs, carry.diverged, carry.divergence_time)
+        :func:`drive` in its recording mode (every ``record_every``-th sample kept).
+        """
+        res = drive(self, gains, true_params, model_params, x0, disturbance_params,
+                    measurement_params, record=True, checkpoint=self.checkpoint)
+        return res.trajectory
 
     # -- the public call ----------------------------------------------------------------------
     def check_inputs(self, gains, x0, model_params=None) -> None:
@@ -306,6 +299,119 @@ class ClosedLoop:
     def compiled_count(self) -> int:
         """Number of compiled specializations of this loop (for no-recompile checks)."""
         return self._jitted._cache_size()
+
+
+class DriveResult(NamedTuple):
+    """What :func:`drive` returns; the parts not asked for are ``None``."""
+
+    carry: LoopCarry  # the carry after the last sample
+    metrics: Any  # Metrics, or None
+    trajectory: Trajectory | None
+
+
+def block_size(num_steps: int) -> int:
+    """Block length ``m ≈ √N`` of the checkpointed streaming scan.
+
+    A divisor of ``N`` in ``[√N / 2, 2 √N]`` when there is one (no padded samples),
+    otherwise ``round(√N)`` (the last block is padded with masked samples).
+
+    >>> block_size(8000), block_size(4000), block_size(97)
+    (80, 50, 10)
+    """
+    root = math.sqrt(num_steps)
+    divisors = [m for m in range(max(1, int(root / 2)), int(2 * root) + 1) if num_steps % m == 0]
+    if divisors:
+        return min(divisors, key=lambda m: (abs(math.log(m / root)), m))
+    return max(1, int(round(root)))
+
+
+def drive(loop: ClosedLoop, gains, true_params, model_params, x0, disturbance_params=None,
+          measurement_params=None, *, metrics=None, record: bool = False,
+          block: int | None = None, checkpoint: bool = True, truncate: int = 0) -> DriveResult:
+    """The one scan driver of the closed loop: every consumer runs the loop through it.
+
+    Time runs as a scan over blocks of ``m`` samples, each block an inner scan of
+    :meth:`ClosedLoop.step`.  Two thin modes, which may be combined:
+
+    * **recording** (``record=True``): the first sample of each block is kept, with
+      ``m = record_every``: a :class:`Trajectory` of ``N / record_every`` rows;
+    * **streaming** (``metrics=MetricsConfig(...)``): the metrics accumulator of
+      :mod:`vntsmc_jax._metrics` is folded at every sample inside the scan, so memory does
+      not grow with the horizon; ``m`` defaults to :func:`block_size`.
+
+    Gradients: with ``checkpoint`` each block is rematerialized under reverse-mode
+    autodiff (one level, ``m ≈ √N``): the backward pass stores the carries at block
+    boundaries and recomputes one block at a time, so memory is ``O(B (N/m + m))``
+    per-sample residuals instead of ``O(B N)``.  ``truncate = W > 0`` cuts the gradient
+    path of the state every ``W`` samples (truncated backpropagation through time; the
+    forward run is unchanged).
+
+    Args:
+        loop: the :class:`ClosedLoop` (its ``step``, ``num_steps``, ``record_every``).
+        gains, true_params, model_params, x0, disturbance_params, measurement_params:
+            as :meth:`ClosedLoop.rollout`.
+        metrics: a :class:`~vntsmc_jax.MetricsConfig` to stream metrics, or ``None``.
+        record: keep a :class:`Trajectory`.
+        block: samples per block in streaming-only mode (default :func:`block_size`).
+        checkpoint: rematerialize each block in the backward pass.
+        truncate: truncated-BPTT window in samples (0: the exact gradient).
+
+    Returns:
+        :class:`DriveResult`.
+    """
+    from ._metrics import finalize, init_accumulator, update_accumulator, window
+
+    N = loop.num_steps
+    if record:
+        m = loop.record_every
+    else:
+        m = block_size(N) if block is None else int(block)
+    if m < 1:
+        raise ValueError(f"block must be >= 1, got {block!r}")
+    nb = -(-N // m)
+    padded = nb * m != N
+    W = int(truncate or 0)
+    carry = loop.init(gains, x0)
+    if metrics is not None:
+        win = window(N, loop.sampling_period, loop.saturation, metrics)
+        acc = init_accumulator(loop.plant.n, carry.x.x1.dtype)
+    else:
+        acc = None
+
+    def one(state, k):
+        c, a = state
+        if W:
+            cut = (k % W == 0) & (k > 0)
+            c = c._replace(x=jax.tree.map(lambda v: jnp.where(cut, jax.lax.stop_gradient(v), v),
+                                          c.x),
+                           ctrl=jax.tree.map(lambda v: jnp.where(
+                               cut, jax.lax.stop_gradient(v), v), c.ctrl))
+        c2, rec = loop.step(gains, true_params, model_params, disturbance_params, c, k,
+                            measurement_params)
+        if a is not None:
+            e_true = c.x.x1 - rec.x1d
+            a = update_accumulator(a, k, e_true, rec.u, rec.u_raw, ~c.diverged, win)
+        new = (c2, a)
+        if padded:
+            new = jax.tree.map(lambda o, v: jnp.where(k < N, v, o), state, new)
+        return new, rec
+
+    def blk(state, j):
+        k0 = j * m
+        if record:
+            state, rec = one(state, k0)
+            if m > 1:
+                state = jax.lax.fori_loop(1, m, lambda i, st: one(st, k0 + i)[0], state)
+            return state, rec
+        state, _ = jax.lax.scan(lambda st, k: (one(st, k)[0], None), state, k0 + jnp.arange(m))
+        return state, None
+
+    if checkpoint:
+        blk = jax.checkpoint(blk, prevent_cse=False)
+    (carry, acc), recs = jax.lax.scan(blk, (carry, acc), jnp.arange(nb))
+    traj = Trajectory(*recs, carry.diverged, carry.divergence_time) if record else None
+    mets = None if acc is None else finalize(acc, carry.diverged, carry.divergence_time, win)
+    return DriveResult(carry, mets, traj)
 
 
 def simulate(plant, controller, reference, gains, true_params, model_params, x0, **config):

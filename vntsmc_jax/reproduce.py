@@ -23,6 +23,8 @@ import numpy as np
 
 from . import paper
 from ._gains import AVNTSMCGains, gains_to_dict
+from ._metrics import MetricsConfig, trajectory_metrics
+from ._precision import require_float64
 
 __all__ = [
     "ACCEPTABLE_ERROR",
@@ -49,40 +51,49 @@ SETTLE = 1.5
 
 
 def controller_metrics(t, e, tau, saturation=paper.SATURATION, diverged=False,
-                       divergence_time=math.inf) -> dict:
-    """Metrics of one recorded run (numpy, offline).
+                       divergence_time=math.inf, u_raw=None) -> dict:
+    """The report's metrics of one recorded run: :func:`~vntsmc_jax.trajectory_metrics`.
+
+    The definitions are the engine's (the study's and the tuner's), with the settled window
+    and the transient split at :data:`SETTLE` = 1.5 s and tracking lost at
+    :data:`LOST_TRACKING` = 1 rad.
 
     Args:
-        t: (N,) sample times; e: (N, n) tracking error; tau: (N, n) applied torque.
+        t: (N,) sample times; e: (N, n) tracking error; tau: (N, n) applied torque;
+        u_raw: (N, n) law output before saturation (default: a run is saturated where
+            the applied torque sits at the limit).
 
     Returns:
         dict of per-joint lists and scalars: ``rms_error_after_1_5s``,
         ``max_error_after_1_5s``, ``joint1_overshoot`` (largest excursion of e1 to the
         side opposite its initial sign in the first 1.5 s), ``peak_torque``,
-        ``saturated_fraction``, ``torque_tv_per_s`` (chattering index),
+        ``saturated_fraction`` (per joint), ``torque_tv_per_s`` (chattering index),
         ``lost_tracking_time`` (first t with max|e| > 1 rad, or None),
         ``diverged``, ``divergence_time``.
     """
     t, e, tau = (np.asarray(a, dtype=float) for a in (t, e, tau))
-    dt = t[1] - t[0]
-    duration = t[-1] + dt
-    late = t >= SETTLE - 1e-12
-    early = ~late
-    sign0 = np.sign(e[0, 0]) or 1.0
-    over = float(max(0.0, np.max(-sign0 * e[early, 0])))
-    lost = np.nonzero(np.max(np.abs(e), axis=1) > LOST_TRACKING)[0]
-    sat = np.isclose(np.abs(tau), saturation, rtol=0, atol=1e-9) | (np.abs(tau) > saturation)
-    has_late = bool(np.any(late))
+    dt = float(t[1] - t[0])
+    if u_raw is None:
+        lim = np.broadcast_to(np.asarray(saturation, float), tau.shape[1:])
+        at_limit = np.abs(tau) >= lim * (1 - 1e-12)
+        u_raw = np.where(at_limit, tau * 2.0, tau)
+    horizon = len(t) * dt
+    has_late = bool(np.any(t >= SETTLE - 1e-12))
+    settle = SETTLE if has_late else (len(t) - 1) * dt  # a run shorter than 1.5 s
+    m = trajectory_metrics(e, tau, np.asarray(u_raw, float), sampling_period=dt,
+                           saturation=saturation,
+                           config=MetricsConfig(settle_time=settle, lost_tracking=LOST_TRACKING),
+                           diverged=diverged, divergence_time=divergence_time)
+    lost = float(m.lost_tracking_time)
+    nan = [math.nan] * e.shape[1]
     return {
-        "rms_error_after_1_5s": np.sqrt(np.mean(e[late] ** 2, axis=0)).tolist() if has_late
-        else [math.nan] * e.shape[1],
-        "max_error_after_1_5s": np.max(np.abs(e[late]), axis=0).tolist() if has_late
-        else [math.nan] * e.shape[1],
-        "joint1_overshoot": over,
-        "peak_torque": np.max(np.abs(tau), axis=0).tolist(),
-        "saturated_fraction": float(np.mean(np.any(sat, axis=1))),
-        "torque_tv_per_s": (np.sum(np.abs(np.diff(tau, axis=0)), axis=0) / duration).tolist(),
-        "lost_tracking_time": float(t[lost[0]]) if lost.size else None,
+        "rms_error_after_1_5s": np.asarray(m.rms_error_settled).tolist() if has_late else nan,
+        "max_error_after_1_5s": np.asarray(m.max_error_settled).tolist() if has_late else nan,
+        "joint1_overshoot": float(m.overshoot),
+        "peak_torque": np.asarray(m.peak_torque).tolist(),
+        "saturated_fraction": np.asarray(m.saturated_fraction).tolist(),
+        "torque_tv_per_s": np.asarray(m.torque_variation).tolist(),
+        "lost_tracking_time": lost if lost < horizon else None,
         "diverged": bool(diverged),
         "divergence_time": None if not math.isfinite(divergence_time) else float(divergence_time),
     }
@@ -286,7 +297,7 @@ def initial_model_torque() -> list[float]:
 
 def _metrics_of(run) -> dict:
     return controller_metrics(run["t"], run["e"], run["u"], diverged=run["diverged"],
-                              divergence_time=float(run["divergence_time"]))
+                              divergence_time=float(run["divergence_time"]), u_raw=run["u_raw"])
 
 
 def run_reproduction(out="results/reproduce", horizon: float = 6.0, extra_gains=None,
@@ -305,6 +316,7 @@ def run_reproduction(out="results/reproduce", horizon: float = 6.0, extra_gains=
     Returns:
         The report as a dict (also written to ``out/report.json``).
     """
+    require_float64("the reproduction")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -410,7 +422,7 @@ def _markdown(rep: dict) -> str:
         L.append(
             f"| {name} | {_fmt(m['rms_error_after_1_5s'])} | {_fmt(m['max_error_after_1_5s'])} | "
             f"{m['joint1_overshoot']:.3f} | {_fmt(m['peak_torque'])} | "
-            f"{m['saturated_fraction']:.3f} | {_fmt(m['torque_tv_per_s'])} | "
+            f"{_fmt(m['saturated_fraction'])} | {_fmt(m['torque_tv_per_s'])} | "
             f"{_fmt(m['lost_tracking_time']) if m['lost_tracking_time'] is not None else '-'} | "
             f"{_fmt(m['divergence_time']) if m['divergence_time'] is not None else '-'} |"
         )

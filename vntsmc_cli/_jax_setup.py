@@ -1,0 +1,47 @@
+"""Process-wide JAX settings of the ``vntsmc`` command (the library sets none).
+
+* float64 (``jax_enable_x64``): the reproduction and the reference checks need it;
+  ``vntsmc bench --dtype float32`` casts its inputs explicitly.
+* JAX's persistent compilation cache, so that a second ``vntsmc tune`` or ``vntsmc study``
+  in the same configuration loads its compiled programs instead of compiling again.  The
+  directory is ``$JAX_COMPILATION_CACHE_DIR`` when set (JAX's own variable), else
+  ``$VNTSMC_CACHE_DIR``, else ``~/.cache/vntsmc_jax/xla``; ``VNTSMC_CACHE_DIR=off``
+  disables it.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = ["cache_dir", "configure_jax"]
+
+
+def cache_dir() -> Path | None:
+    """The persistent compilation cache directory (``None``: disabled)."""
+    env = os.environ.get("JAX_COMPILATION_CACHE_DIR") or os.environ.get("VNTSMC_CACHE_DIR")
+    if env is not None and env.strip().lower() in ("", "off", "none", "0"):
+        return None
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "vntsmc_jax" / "xla"
+
+
+def configure_jax(*, compilation_cache: bool = True) -> Path | None:
+    """Enable float64 and (optionally) the persistent compilation cache; returns its dir."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    path = cache_dir() if compilation_cache else None
+    if path is not None:
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            return None  # a read-only home: run without the cache
+        jax.config.update("jax_compilation_cache_dir", str(path))
+        # Cache every program that took noticeable time to compile (the default 1 s
+        # threshold would skip the small evaluators of the tuner).
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path
