@@ -77,6 +77,7 @@ from ._sampling import noisy_measurement as noisy_measurement
 from ._sampling import nominal_realizations as nominal_realizations
 from ._sampling import realization_keys as realization_keys
 from ._sampling import sample_realizations as sample_realizations
+from ._scale import scale_uncertainty as scale_uncertainty
 
 __all__ = [
     "DisturbanceParams",
@@ -96,6 +97,7 @@ __all__ = [
     "nominal_realizations",
     "realization_keys",
     "sample_realizations",
+    "scale_uncertainty",
     "uncertainty_from_dict",
     "validate_uncertainty",
 ]
