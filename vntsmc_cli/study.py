@@ -1,9 +1,16 @@
-"""``vntsmc study``: controllers over a batch of uncertainty realizations."""
+"""``vntsmc study``: controllers over a batch of uncertainty realizations.
+
+One process, or many with ``--distributed`` (``jax.distributed``): the batch is one global
+array over every process's devices, process 0 writes the outputs.  Finished chunks are
+checkpointed in ``OUT/checkpoint/``; ``--resume`` continues an interrupted study.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+
+from . import join as _join
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -26,19 +33,52 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "for the arm, half the horizon otherwise)")
     p.add_argument("--tolerance", type=float, default=0.01,
                    help="error band of the settle time (default 0.01)")
+    p.add_argument("--chunk", type=int, default=256, metavar="B",
+                   help="realizations per compiled call and per checkpointed chunk "
+                        "(default 256; padded to a multiple of the device count)")
+    p.add_argument("--bands", type=int, default=128, metavar="S",
+                   help="realizations whose trajectories give the percentile-band figures "
+                        "(default 128; 0: no band figures)")
     p.add_argument("--out", default="results/study", metavar="DIR")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the interrupted study checkpointed in OUT/checkpoint (same "
+                        "options; the number of processes may differ); starts afresh if none")
+    _join.add_arguments(p)
 
 
 def run(args) -> int:
+    if not args.distributed:
+        if any(v is not None for v in (args.coordinator, args.num_processes, args.process_id)):
+            raise ValueError("--coordinator, --num-processes and --process-id need --distributed")
+        return _study(args, "")
+    index, count = _join.join(args.coordinator, args.num_processes, args.process_id,
+                              timeout=args.join_timeout)
+    label = f"[process {index}/{count}] "
+    try:
+        return _study(args, label)
+    except Exception as exc:  # a peer may be gone: end now, not at JAX's shutdown barrier
+        text = str(exc)
+        peer = any(w in text for w in ("Gloo", "gloo", "UNAVAILABLE", "Connection", "DEADLINE"))
+        if peer:
+            _join.fail(f"{label}vntsmc study: error: a peer process failed or became "
+                       f"unreachable ({text.splitlines()[0][:300]})")
+        _join.fail(f"{label}vntsmc study: error: {text}", status=2)
+    return 2
+
+
+def _study(args, label: str) -> int:
     from pathlib import Path
 
     import jax
 
     import vntsmc_jax as vj
-    from vntsmc_jax._study import run_study, save_study
+
+    from .study_run import run_study, save_study
 
     if args.realizations < 1:
         raise ValueError("--realizations must be >= 1")
+    if args.chunk < 1:
+        raise ValueError("--chunk must be >= 1")
     sc = vj.get_scenario(args.plant)
     horizon, settle = sc.study_defaults()
     if args.horizon is None:
@@ -51,19 +91,31 @@ def run(args) -> int:
         controllers[name] = sc.resolve_gains(name)
     for path in args.gains or []:
         controllers[Path(path).stem] = vj.load_gains(path, n=sc.plant.n)
-    print(f"study: {args.plant}, {args.realizations} realizations x {len(controllers)} "
-          f"controllers, {args.horizon:g} s, seed {args.seed}, {len(jax.devices())} device(s)",
-          flush=True)
+
+    def say(line: str) -> None:
+        print(f"{label}{line}", flush=True)
+
+    say(f"study: {args.plant}, {args.realizations} realizations x {len(controllers)} "
+        f"controllers, {args.horizon:g} s, seed {args.seed}, {jax.device_count()} device(s) on "
+        f"{jax.process_count()} process(es)"
+        + ("" if jax.process_index() == 0 else "; process 0 writes the outputs"))
     res = run_study(sc, controllers, unc, num=args.realizations, seed=args.seed,
                     horizon=args.horizon,
                     config=vj.MetricsConfig(args.settle_time, args.tolerance),
-                    progress=lambda s: print(s, flush=True))
+                    chunk=args.chunk, band_subset=args.bands, progress=say,
+                    checkpoint=args.out, resume=args.resume)
+    if res is None:  # not process 0
+        say("done")
+        return 0
     paths = save_study(res, args.out)
-    print(f"wall time {res.wall_time:.1f} s")
+    from .study_store import StudyStore
+
+    StudyStore(args.out).remove()
+    say(f"wall time {res.wall_time:.1f} s")
     for name, s in res.summary.items():
         med = s["metrics"]["rms_error_settled"]["median"]
-        print(f"  {name:10s} diverged {s['diverged_fraction']:6.1%}  median RMS error after "
-              f"settle {json.dumps([round(v, 4) for v in med]) if med else 'n/a'}")
+        say(f"  {name:10s} diverged {s['diverged_fraction']:6.1%}  median RMS error after "
+            f"settle {json.dumps([round(v, 4) for v in med]) if med else 'n/a'}")
     for p in paths:
-        print(f"wrote {p}")
+        say(f"wrote {p}")
     return 0

@@ -1,10 +1,20 @@
 """A batched uncertainty study: several controllers over the same realizations.
 
-:func:`run_study` samples the realizations once, then for every controller runs the
-jitted, sharded :func:`~vntsmc_jax.batch_metrics` in fixed-size chunks (no recompiles;
-progress after each chunk) and records decimated trajectories of a small subset for the
-percentile bands over time.  :func:`save_study` writes ``metrics.npz`` (``"<controller>/
-<metric>"`` arrays, one row per realization), ``summary.json`` and the figures.
+:func:`run_study` runs every controller over realizations ``0 .. N-1`` of one seed in
+fixed-size chunks of the batch (one compiled program, no recompiles; progress after
+each chunk).  Each chunk is one global batch sharded over every device of the run
+(all processes' after :func:`vntsmc_jax.distributed.initialize`): each process draws
+and simulates only its own rows (:func:`vntsmc_jax.distributed.sample_global`), the
+streamed metrics are gathered, and process 0 keeps them, saves the chunk to the
+checkpoint (:class:`~vntsmc_cli.study_store.StudyStore`) and, at the end, writes
+``metrics.npz`` (``"<controller>/<metric>"`` arrays, one row per realization),
+``summary.json`` and the figures (:func:`save_study`).  Decimated trajectories of the
+first ``band_subset`` realizations give the percentile bands over time.  Memory per
+process is one chunk plus the metrics rows.
+
+Chunk ``j`` holds realizations ``j·chunk ..``; it is padded to a multiple of the device
+count with the realizations that follow (simulated, then dropped), so the chunks, and
+realization ``i``, do not depend on the number of processes or devices.
 """
 
 from __future__ import annotations
@@ -18,32 +28,90 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from ._batch import batch_metrics, batch_trajectories, study_loop
-from ._metrics import MetricsConfig
-from ._sharding import shard_batch, unpad
-from ._summary import metrics_to_numpy, summarize
-from .uncertainty import sample_realizations
+import vntsmc_jax as vj
+from vntsmc_jax._sharding import batch_mesh, padded_size
+from vntsmc_jax._summary import summarize
+from vntsmc_jax.distributed import gather, process_info, sample_global
 
-__all__ = ["StudyResult", "run_study", "save_study"]
+from .study_store import StudyStore, atomic_write_bytes, atomic_write_npz
+
+__all__ = ["StudyResult", "run_study", "save_study", "study_config"]
 
 
 class StudyResult(NamedTuple):
     metrics: dict  # controller -> {metric: (B, ...) ndarray}
     summary: dict  # controller -> summarize(...)
-    bands: dict  # controller -> {"t": (T,), "abs_error": (S, T, n), "u": (S, T, n)}
+    bands: dict  # controller -> {"t": (T,), "abs_error": (S, T, n), "u": (S, T, n), ...}
+    #              (empty without bands)
     wall_time: float  # s
     info: dict
 
 
-def _take(tree, idx):
-    return jax.tree.map(lambda v: v[idx], tree)
+def study_config(scenario, controllers: dict, uncertainty, *, num: int, seed: int,
+                 horizon: float, config, chunk: int, band_subset: int,
+                 band_every: int) -> dict:
+    """What defines a study's results (the checkpoint manifest; JSON-able).
+
+    >>> sc = vj.get_scenario("arm")
+    >>> c = study_config(sc, {"NTSMC2": sc.gains["NTSMC2"]}, vj.default_uncertainty(sc),
+    ...                  num=8, seed=0, horizon=0.05, config=vj.MetricsConfig(0.01), chunk=4,
+    ...                  band_subset=2, band_every=10)
+    >>> c["controllers"]["NTSMC2"]["b1"], c["chunk"]
+    (0.8, 4)
+    """
+    return {"scenario": scenario.name,
+            "controllers": {k: vj.gains_to_dict(g) for k, g in controllers.items()},
+            "uncertainty": repr(uncertainty), "seed": int(seed), "realizations": int(num),
+            "horizon": float(horizon), "settle_time": float(config.settle_time),
+            "tolerance": float(config.tolerance), "chunk": int(chunk),
+            "band_subset": int(band_subset), "band_every": int(band_every),
+            "metrics": list(vj.Metrics._fields)}
+
+
+def _every(num_steps: int, band_every: int) -> int:
+    """The largest decimation ``<= band_every`` that divides the number of samples."""
+    return max(d for d in range(1, max(1, band_every) + 1) if num_steps % d == 0)
+
+
+def _bands_of(loop, gains, real):
+    tr = vj.batch_trajectories(loop, gains, real)
+    # recorded x1 is the measurement (the true state without noise)
+    return {"t": tr.t[0], "abs_error": abs(tr.x1 - tr.x1d), "u": tr.u, "diverged": tr.diverged}
+
+
+def _resume_plan(store, study: dict, resume: bool, info) -> set[str]:
+    """Process 0 opens the checkpoint; every process learns which parts are done."""
+    error, done = "", set()
+    if info.is_main and store is not None:
+        try:
+            done = store.open(study, resume=resume)
+        except ValueError as exc:
+            error = str(exc)
+    if info.count == 1:
+        if error:
+            raise ValueError(error)
+        return done
+    from jax.experimental import multihost_utils
+
+    names = sorted(done)
+    payload = json.dumps({"error": error, "done": names}).encode()
+    size = multihost_utils.broadcast_one_to_all(np.asarray(len(payload), np.int64))
+    buf = np.zeros(int(size), np.uint8)
+    if info.is_main:
+        buf[:] = np.frombuffer(payload, np.uint8)
+    plan = json.loads(bytes(multihost_utils.broadcast_one_to_all(buf)).decode())
+    if plan["error"]:
+        raise ValueError(plan["error"] if info.is_main else
+                         f"process 0 refused the checkpoint: {plan['error']}")
+    return set(plan["done"])
 
 
 def run_study(scenario, controllers: dict, uncertainty, *, num: int = 1024, seed: int = 0,
-              horizon: float = 4.0, config: MetricsConfig = MetricsConfig(),
+              horizon: float = 4.0, config: vj.MetricsConfig = vj.MetricsConfig(),
               chunk: int = 256, band_subset: int = 128, band_every: int = 10,
-              progress: Callable[[str], None] | None = print) -> StudyResult:
-    """Run every controller (``{name: gains}``) over ``num`` realizations.
+              progress: Callable[[str], None] | None = print, mesh=None,
+              checkpoint=None, resume: bool = False) -> StudyResult | None:
+    """Run every controller (``{name: gains}``) over realizations ``0 .. num-1``.
 
     Args:
         scenario: a :class:`~vntsmc_jax.scenarios.Scenario`.
@@ -52,68 +120,109 @@ def run_study(scenario, controllers: dict, uncertainty, *, num: int = 1024, seed
         num, seed: batch size and PRNG seed (same seed, same realizations and results).
         horizon: seconds.
         config: metrics settings.
-        chunk: realizations per compiled call (padded; progress is shown per chunk).
-        band_subset, band_every: realizations and decimation of the recorded trajectories.
+        chunk: realizations per compiled call (padded to the device count).
+        band_subset, band_every: realizations and decimation of the recorded trajectories
+            (``band_subset=0``: no bands and no band figures).
         progress: called with a line of text after each chunk (``None``: silent).
+        mesh: the batch mesh (default every device of every process).
+        checkpoint: output directory whose ``checkpoint/`` keeps finished chunks
+            (``None``: keep nothing).
+        resume: continue the checkpointed study of the same configuration.
+
+    Returns:
+        The :class:`StudyResult` on process 0, ``None`` on the others.
     """
     say = progress or (lambda s: None)
     t_start = time.perf_counter()
-    real = sample_realizations(uncertainty, jax.random.key(seed), num, scenario)
-    chunk = max(1, min(chunk, num))
+    info = process_info()
+    mesh = batch_mesh(mesh)
+    chunk = max(1, min(int(chunk), num))
+    padded = padded_size(chunk, mesh)
+    subset = max(0, min(band_subset, num))
+    study = study_config(scenario, controllers, uncertainty, num=num, seed=seed,
+                         horizon=horizon, config=config, chunk=chunk,
+                         band_subset=band_subset, band_every=band_every)
+    store = StudyStore(checkpoint) if checkpoint is not None else None
+    done = _resume_plan(store, study, resume, info)
+    if done:
+        say(f"resuming: {len(done)} finished part(s) in {store.dir}")
+    key = jax.random.key(seed)
     noise = uncertainty.has_measurement_noise
-    loops, bands_loops = {}, {}
-    metrics_fn = jax.jit(batch_metrics, static_argnums=(0, 3))
-    traj_fn = jax.jit(batch_trajectories, static_argnums=0)
+    metrics_fn = jax.jit(vj.batch_metrics, static_argnums=(0, 3))
+    bands_fn = jax.jit(_bands_of, static_argnums=0)
+    loops = {}
     out_metrics, out_summary, out_bands = {}, {}, {}
-    subset = _take(real, np.arange(min(band_subset, num)))
-    for name, gains in controllers.items():
+    for ci, (name, gains) in enumerate(controllers.items()):
         kind = type(gains).__name__
         if kind not in loops:  # one loop per law: gains of the same kind never recompile
-            loops[kind] = study_loop(scenario, gains, horizon=horizon, measurement_noise=noise)
-            bands_loops[kind] = study_loop(scenario, gains, horizon=horizon,
-                                           measurement_noise=noise, record_every=band_every)
-        loop = loops[kind]
+            loop = vj.study_loop(scenario, gains, horizon=horizon, measurement_noise=noise)
+            every = _every(loop.num_steps, band_every)
+            loops[kind] = (loop, vj.study_loop(scenario, gains, horizon=horizon,
+                                               measurement_noise=noise, record_every=every))
+        loop, bands_loop = loops[kind]
         loop.check_inputs(gains, scenario.x0)
-        parts = []
-        t0 = time.perf_counter()
-        for start in range(0, num, chunk):
-            idx = np.arange(start, start + chunk) % num  # the last chunk wraps (padding)
-            batch, _ = shard_batch(_take(real, idx))
-            m = metrics_fn(loop, gains, batch, config)
-            m = unpad(jax.device_get(m), chunk)
-            parts.append(jax.tree.map(lambda v, s=start: v[: min(chunk, num - s)], m))
-            done = min(start + chunk, num)
-            say(f"  {name}: {done}/{num} realizations, {time.perf_counter() - t0:.1f} s")
-        m = jax.tree.map(lambda *v: np.concatenate(v, axis=0), *parts)
-        out_metrics[name] = metrics_to_numpy(m)
-        out_summary[name] = summarize(m)
-        tr = traj_fn(bands_loops[kind], gains, subset)
-        x1d = np.asarray(tr.x1d)
-        out_bands[name] = {"t": np.asarray(tr.t[0]),
-                           # recorded x1 is the measurement (the true state without noise)
-                           "abs_error": np.abs(np.asarray(tr.x1) - x1d),
-                           "u": np.asarray(tr.u),
-                           "diverged": np.asarray(tr.diverged)}
-        s = out_summary[name]
-        say(f"{name}: done in {time.perf_counter() - t0:.1f} s, diverged "
-            f"{s['diverged']}/{s['realizations']}")
-    info = {"scenario": scenario.name, "realizations": num, "seed": seed, "horizon": horizon,
-            "settle_time": config.settle_time, "tolerance": config.tolerance,
-            "devices": len(jax.devices()), "uncertainty": repr(uncertainty)}
-    return StudyResult(out_metrics, out_summary, out_bands, time.perf_counter() - t_start, info)
+        parts, t0 = [], time.perf_counter()
+        for j, start in enumerate(range(0, num, chunk)):
+            part, valid = f"c{ci:02d}_chunk{j:07d}", min(chunk, num - start)
+            if part in done:
+                if info.is_main:
+                    parts.append(store.load(part))
+                continue
+            real = sample_global(uncertainty, key, padded, scenario, start=start, mesh=mesh)
+            m = gather(metrics_fn(loop, gains, real, config))
+            if info.is_main:
+                rows = {k: v[:valid] for k, v in m._asdict().items()}
+                if store is not None:
+                    store.save(part, rows)
+                parts.append(rows)
+            say(f"  {name}: {start + valid}/{num} realizations, "
+                f"{time.perf_counter() - t0:.1f} s")
+        part = f"c{ci:02d}_bands"
+        if not subset:
+            bands = None
+        elif part in done:
+            bands = store.load(part) if info.is_main else None
+        else:
+            sub = sample_global(uncertainty, key, padded_size(subset, mesh), scenario,
+                                mesh=mesh)
+            bands = gather(bands_fn(bands_loop, gains, sub))
+            bands = {k: v if k == "t" else v[:subset] for k, v in bands.items()}
+            if info.is_main and store is not None:
+                store.save(part, bands)
+        if info.is_main:
+            m = {k: np.concatenate([p[k] for p in parts], axis=0) for k in parts[0]}
+            out_metrics[name] = m
+            out_summary[name] = summarize(vj.Metrics(**m))
+            if bands is not None:
+                out_bands[name] = bands
+            s = out_summary[name]
+            say(f"{name}: done in {time.perf_counter() - t0:.1f} s, diverged "
+                f"{s['diverged']}/{s['realizations']}")
+        else:
+            say(f"{name}: done in {time.perf_counter() - t0:.1f} s")
+    if not info.is_main:
+        return None
+    study_info = {"scenario": scenario.name, "realizations": num, "seed": seed,
+                  "horizon": horizon, "settle_time": config.settle_time,
+                  "tolerance": config.tolerance, "devices": mesh.size,
+                  "processes": info.count, "chunk": chunk, "resumed_parts": len(done),
+                  "uncertainty": repr(uncertainty)}
+    return StudyResult(out_metrics, out_summary, out_bands, time.perf_counter() - t_start,
+                       study_info)
 
 
 def save_study(result: StudyResult, out_dir) -> list[Path]:
     """Write ``metrics.npz``, ``summary.json`` and the figures; returns the paths."""
-    from ._study_plots import plot_bands, plot_metric_boxes
+    from .study_plots import plot_bands, plot_metric_boxes
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     arrays = {f"{c}/{k}": v for c, ms in result.metrics.items() for k, v in ms.items()}
     paths = [out / "metrics.npz", out / "summary.json"]
-    np.savez(paths[0], **arrays)
+    atomic_write_npz(paths[0], arrays)
     doc = {"info": result.info, "wall_time_s": result.wall_time, "controllers": result.summary}
-    paths[1].write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
-    paths += plot_bands(result.bands, out, result.info)
+    atomic_write_bytes(paths[1], (json.dumps(doc, indent=2, allow_nan=False) + "\n").encode())
+    if result.bands:
+        paths += plot_bands(result.bands, out, result.info)
     paths.append(plot_metric_boxes(result.metrics, out / "metrics_boxplots.png", result.info))
     return paths
