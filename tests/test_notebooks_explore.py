@@ -1,4 +1,4 @@
-"""Tests of vntsmc_jax.explore, the notebooks' helpers (against independent computations)."""
+"""Tests of vntsmc_cli.explore, the notebooks' helpers (against independent computations)."""
 
 import jax
 import matplotlib
@@ -8,7 +8,8 @@ import pytest
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from vntsmc_jax import explore, get_scenario  # noqa: E402
+from vntsmc_cli import explore  # noqa: E402
+from vntsmc_jax import get_scenario  # noqa: E402
 from vntsmc_jax.uncertainty import (  # noqa: E402
     Noise,
     ParamSpread,

@@ -53,7 +53,7 @@ def test_report_files(reproduced):
 
 
 def test_metrics_against_hand_computation():
-    from vntsmc_jax.reproduce import controller_metrics
+    from vntsmc_cli.reproduction import controller_metrics
 
     t = np.arange(4000) * 5e-4
     e = np.stack([0.5 * np.cos(2 * np.pi * t), 0.1 * np.ones_like(t)], axis=1)

@@ -53,7 +53,7 @@ def run(args) -> int:
         raise ValueError("--host-devices must be >= 1")
     use_host_devices(args.host_devices)
 
-    from vntsmc_jax.bench import run_benchmark
+    from .benchmark import run_benchmark
 
     def log(line: str) -> None:
         print(line, file=sys.stderr, flush=True)

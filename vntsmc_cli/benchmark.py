@@ -32,11 +32,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._batch import batch_metrics, study_loop
-from ._metrics import MetricsConfig
-from ._sharding import shard_batch
-from .scenarios import get_scenario
-from .uncertainty import Uncertainty, default_uncertainty, sample_realizations
+from vntsmc_jax import (
+    MetricsConfig,
+    Uncertainty,
+    batch_metrics,
+    default_uncertainty,
+    get_scenario,
+    sample_realizations,
+    shard_batch,
+    study_loop,
+)
 
 __all__ = ["numpy_rollout", "run_benchmark"]
 

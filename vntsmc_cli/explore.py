@@ -1,10 +1,10 @@
 """Helpers for interactive exploration (the notebooks): figures on given axes, spread sweeps.
 
-Unlike :mod:`vntsmc_jax.plotting`, which writes PNG files and selects the Agg backend,
-nothing here chooses a matplotlib backend: the functions draw on axes they are given (or
-return a new figure), so they render inline in Jupyter.
+Like :mod:`vntsmc_cli.plotting`, nothing here chooses a matplotlib backend; unlike it, the
+functions write no files: they draw on axes they are given (or return a new figure), so
+they render inline in Jupyter.
 
->>> from vntsmc_jax import explore
+>>> from vntsmc_cli import explore
 >>> explore.report_section("# R\\n## A\\ntext\\n## B\\nmore\\n", "A")
 '## A\\ntext'
 """
@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .uncertainty import Uncertainty
+from vntsmc_jax.uncertainty import Uncertainty
 
 __all__ = ["grouped_bars", "percentile_band", "plot_trajectory", "report_section",
            "scale_uncertainty"]
@@ -27,7 +27,8 @@ def report_section(markdown: str, heading: str) -> str:
     """The ``## heading`` section of a markdown report (up to the next ``## `` heading).
 
     Args:
-        markdown: report text, e.g. ``report.md`` of :func:`~vntsmc_jax.reproduce.run_reproduction`.
+        markdown: report text, e.g. ``report.md`` of
+            :func:`~vntsmc_cli.reproduction.run_reproduction`.
         heading: the level-2 heading's text, without ``## ``.
 
     Returns:

@@ -18,7 +18,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     from vntsmc_jax import load_gains
-    from vntsmc_jax.reproduce import run_reproduction
+
+    from .reproduction import run_reproduction
 
     if not args.horizon > 0:
         raise ValueError(f"--horizon must be positive, got {args.horizon}")

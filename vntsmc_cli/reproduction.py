@@ -21,10 +21,14 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from . import paper
-from ._gains import AVNTSMCGains, gains_to_dict
-from ._metrics import MetricsConfig, trajectory_metrics
-from ._precision import require_float64
+from vntsmc_jax import (
+    AVNTSMCGains,
+    MetricsConfig,
+    gains_to_dict,
+    paper,
+    require_float64,
+    trajectory_metrics,
+)
 
 __all__ = [
     "ACCEPTABLE_ERROR",
@@ -158,7 +162,8 @@ CLAIMS = (
         f"NTSMC2 and NTSMC3 torques chatter (torque TV > {CHATTER_THRESHOLD:g} N·m/s on a joint); "
         "NTSMC1 and AVNTSMC are smooth (TV below it on both joints)",
         "NTSMC2, NTSMC3 chatter; NTSMC1, AVNTSMC smooth",
-        lambda m: {k: max(m[k]["torque_tv_per_s"]) for k in ("NTSMC1", "NTSMC2", "NTSMC3", "AVNTSMC")},
+        lambda m: {k: max(m[k]["torque_tv_per_s"])
+                   for k in ("NTSMC1", "NTSMC2", "NTSMC3", "AVNTSMC")},
         lambda v: v["NTSMC2"] > CHATTER_THRESHOLD and v["NTSMC3"] > CHATTER_THRESHOLD
         and v["NTSMC1"] <= CHATTER_THRESHOLD and v["AVNTSMC"] <= CHATTER_THRESHOLD,
     ),
@@ -175,7 +180,8 @@ CLAIMS = (
 #: The paper's described behaviour, split per controller: (label, test on its metrics).
 BEHAVIOUR = {
     "NTSMC1": (
-        ("joint-2 error ≈ 0.07 rad after 1.5 s", lambda m: _about(m["max_error_after_1_5s"][1], 0.07)),
+        ("joint-2 error ≈ 0.07 rad after 1.5 s",
+         lambda m: _about(m["max_error_after_1_5s"][1], 0.07)),
         ("smooth torque", lambda m: max(m["torque_tv_per_s"]) <= CHATTER_THRESHOLD),
     ),
     "NTSMC2": (
@@ -263,7 +269,8 @@ def _loops(options: dict, horizon: float):
     loops = {}
     for g in paper.GAINS.values():
         if _kind(g) not in loops:
-            loops[_kind(g)] = paper.closed_loop(g, horizon=horizon, coriolis=coriolis, **ctrl_opts, **opts)
+            loops[_kind(g)] = paper.closed_loop(g, horizon=horizon, coriolis=coriolis,
+                                                **ctrl_opts, **opts)
     return loops
 
 
@@ -362,8 +369,8 @@ def run_reproduction(out="results/reproduce", horizon: float = 6.0, extra_gains=
         "gains": {k: gains_to_dict(g) for k, g in gains.items()},
         "wall_time_s": wall,
     }
-    (out / "report.json").write_text(
-        json.dumps(_finite_or_none(report), indent=2, default=_json_default, allow_nan=False) + "\n")
+    (out / "report.json").write_text(json.dumps(
+        _finite_or_none(report), indent=2, default=_json_default, allow_nan=False) + "\n")
     (out / "report.md").write_text(_markdown(report))
     if figures:
         from . import plotting
@@ -429,9 +436,9 @@ def _markdown(rep: dict) -> str:
     tau0 = rep["initial_model_torque_Nm"]
     L.append(f"\nAt t = 0 the model-based part of either law alone (robust term removed) asks for "
              f"τ = [{tau0[0]:.1f}, {tau0[1]:.1f}] N·m at the paper's initial state (mostly the "
-             f"model gravity with k4_0 = 97). With the paper's λ and p/q, s < 0 on both joints at t = 0, "
-             f"so the robust term only adds to it: a joint-1 peak of 36 N·m is out of reach of "
-             f"laws (12) and (30) from the paper's initial state.\n")
+             f"model gravity with k4_0 = 97). With the paper's λ and p/q, s < 0 on both joints "
+             f"at t = 0, so the robust term only adds to it: a joint-1 peak of 36 N·m is out of "
+             f"reach of laws (12) and (30) from the paper's initial state.\n")
     L.append("\n## Deterministic windows\n")
     L.append("Time until a 1e-13 rad change of the initial angles moves q by more than 1e-9 rad. "
              "Past it the sampled loops are chaotic at round-off level: two correct "
