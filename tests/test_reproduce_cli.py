@@ -6,7 +6,11 @@ import numpy as np
 import pytest
 
 from vntsmc_cli import main
-from vntsmc_jax import paper, save_gains
+from vntsmc_jax import paper, save_gains, scheduled_gains
+
+#: A scheduled NTSMC2 (λ eased in over 0.2 s): simulated on a loop of its own.
+SCHEDULED = scheduled_gains(paper.GAINS["NTSMC2"], [0.0, 0.1, 0.2], ["lam"],
+                            weights={"lam": [[-0.5, -0.5], [-0.2, -0.1], [0.0, 0.0]]})
 
 
 @pytest.fixture(scope="module")
@@ -15,8 +19,9 @@ def reproduced(tmp_path_factory):
     gains = out / "mine.json"
     save_gains(paper.GAINS["AVNTSMC"]._replace(varsigma=paper.GAINS["AVNTSMC"].varsigma * 50),
                gains)
+    save_gains(SCHEDULED, out / "sched.json")
     rc = main(["reproduce", "--out", str(out), "--horizon", "0.3", "--no-variants",
-               "--gains", str(gains)])
+               "--gains", str(gains), "--gains", str(out / "sched.json")])
     assert rc == 0
     return out
 
@@ -37,12 +42,23 @@ def test_npz_public_format(reproduced):
     assert (reproduced / "MINE.npz").exists()
 
 
+def test_scheduled_gains_run_their_schedule(reproduced):
+    """The scheduled file runs on its own loop: it equals a direct rollout of the schedule
+    and differs from its constant base gains (NTSMC2) while the schedule is active."""
+    traj = paper.closed_loop(SCHEDULED, horizon=0.3)(*paper.arguments(SCHEDULED))
+    with np.load(reproduced / "SCHED.npz") as z, np.load(reproduced / "NTSMC2.npz") as base:
+        np.testing.assert_allclose(z["e"], np.asarray(traj.e), rtol=0, atol=1e-12)
+        assert np.max(np.abs(z["tau"][:200] - base["tau"][:200])) > 1.0
+    rep = json.loads((reproduced / "report.json").read_text())
+    assert rep["gains"]["SCHED"]["schedule"]["knots"] == [0.0, 0.1, 0.2]
+
+
 def test_report_files(reproduced):
     rep = json.loads((reproduced / "report.json").read_text())
     keys = {c["key"] for c in rep["claims"]}
     assert keys == {"acceptable_after_1_5s", "ntsmc1_joint2_error", "ntsmc2_overshoot",
                     "ntsmc3_overshoot", "chattering", "avntsmc_peak_torque"}
-    assert set(rep["metrics"]) == {*paper.CONTROLLERS, "MINE"}
+    assert set(rep["metrics"]) == {*paper.CONTROLLERS, "MINE", "SCHED"}
     for m in rep["metrics"].values():
         assert len(m["peak_torque"]) == 2 and m["peak_torque"][0] <= 80.0
     md = (reproduced / "report.md").read_text()

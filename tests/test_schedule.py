@@ -232,8 +232,6 @@ def test_study_reads_a_scheduled_gains_file(tmp_path, sched_file):
     assert summary["controllers"]["sched"]["realizations"] == 4
 
 
-@pytest.mark.xfail(strict=True, reason="vntsmc_jax.reproduce runs extra gains on the paper's "
-                   "constant-gain loops; it needs a loop built by controller_for for them")
 def test_reproduce_reads_a_scheduled_gains_file(tmp_path, sched_file):
     from vntsmc_cli import main
 

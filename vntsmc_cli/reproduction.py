@@ -24,6 +24,7 @@ import numpy as np
 from vntsmc_jax import (
     AVNTSMCGains,
     MetricsConfig,
+    ScheduledGains,
     gains_to_dict,
     paper,
     require_float64,
@@ -257,34 +258,39 @@ VARIANTS = (
 )
 
 
-def _kind(gains) -> str:
+def _loop_key(gains):
+    """Which compiled loop runs ``gains``: one per law (``"ntsmc"``, ``"avntsmc"``), and one
+    per law and schedule for :class:`~vntsmc_jax.ScheduledGains` (a different program)."""
+    if isinstance(gains, ScheduledGains):
+        return (gains.kind, gains.schedule)
     return "avntsmc" if isinstance(gains, AVNTSMCGains) else "ntsmc"
 
 
-def _loops(options: dict, horizon: float):
-    """One ClosedLoop per controller kind for these options (reused across gains)."""
+def _loops(gains_by_name: dict, options: dict, horizon: float) -> dict:
+    """One ClosedLoop per :func:`_loop_key` of the gains, for these options (reused across
+    the gains of one key)."""
     opts = dict(options)
     coriolis = opts.pop("coriolis", "paper")
     ctrl_opts = {k: opts.pop(k) for k in ("norm", "coriolis_velocity") if k in opts}
     loops = {}
-    for g in paper.GAINS.values():
-        if _kind(g) not in loops:
-            loops[_kind(g)] = paper.closed_loop(g, horizon=horizon, coriolis=coriolis,
-                                                **ctrl_opts, **opts)
+    for g in gains_by_name.values():
+        if _loop_key(g) not in loops:
+            loops[_loop_key(g)] = paper.closed_loop(g, horizon=horizon, coriolis=coriolis,
+                                                    **ctrl_opts, **opts)
     return loops
 
 
 def _simulate_all(gains_by_name: dict, options: dict, horizon: float, varsigma=None):
     options = dict(options)
     d_scale = options.pop("d_scale", None)
-    loops = _loops(options, horizon)
+    loops = _loops(gains_by_name, options, horizon)
     runs = {}
     for name, g in gains_by_name.items():
         if varsigma is not None:
             g = g._replace(varsigma=jnp.full_like(g.varsigma, varsigma))
-        if d_scale is not None and _kind(g) == "avntsmc":
+        if d_scale is not None and isinstance(g, AVNTSMCGains):
             g = g._replace(d1=g.d1 * d_scale, d2=g.d2 * d_scale, d3=g.d3 * d_scale)
-        runs[name] = _run(loops[_kind(g)], g)
+        runs[name] = _run(loops[_loop_key(g)], g)
     return runs, loops
 
 
@@ -315,7 +321,8 @@ def run_reproduction(out="results/reproduce", horizon: float = 6.0, extra_gains=
         out: output directory.
         horizon: simulated seconds (the paper shows 6 s).
         extra_gains: optional ``{name: gains}`` simulated alongside the paper's four
-            (e.g. tuned gains from ``vntsmc tune``).
+            (e.g. tuned gains from ``vntsmc tune``): constant gains of either law, or
+            :class:`~vntsmc_jax.ScheduledGains` (each schedule on its own loop).
         variants: also run the SPEC options and ς changes of :data:`VARIANTS`.
         figures: write PNG figures.
         log: progress printer.
@@ -339,7 +346,7 @@ def run_reproduction(out="results/reproduce", horizon: float = 6.0, extra_gains=
     windows = {}
     for name in paper.CONTROLLERS:
         g = paper.GAINS[name]
-        windows[name] = deterministic_window(loops[_kind(g)], g, base=runs[name])
+        windows[name] = deterministic_window(loops[_loop_key(g)], g, base=runs[name])
     log("  deterministic windows (s): " + ", ".join(f"{k} {v:.3f}" for k, v in windows.items()))
     variant_rows = []
     if variants:
