@@ -1,0 +1,79 @@
+"""``vntsmc study --resume``: a study killed mid-run continues to the uninterrupted result.
+
+The study is killed (SIGKILL) as soon as its first chunk file appears; ``--resume`` must
+then give a ``metrics.npz`` identical to an uninterrupted run, also when a 2-process run
+is resumed by one process with two host devices (the same per-device batches).
+A mismatching configuration, or a new run over an unfinished one, is refused clearly.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import numpy as np
+from test_distributed import TIMEOUT, cli, finish, free_port, launch, load
+
+ARGS = ["--controller", "NTSMC2", "--realizations", "48", "--chunk", "2", "--horizon", "1",
+        "--settle-time", "0.5", "--bands", "4", "--seed", "3"]
+
+
+def _kill_after_first_chunk(procs, out, timeout: float = TIMEOUT) -> int:
+    """SIGKILL every process once a chunk file exists; returns the number of chunk files."""
+    deadline = time.monotonic() + timeout
+    ckpt = out / "checkpoint"
+    while time.monotonic() < deadline:
+        if list(ckpt.glob("c00_chunk*.npz")):
+            break
+        assert all(p.poll() is None for p in procs), "the study ended before it was killed"
+        time.sleep(0.005)
+    for p in procs:
+        p.send_signal(signal.SIGKILL)
+    for p in procs:
+        p.communicate(timeout=60)
+    return len(list(ckpt.glob("c00_chunk*.npz")))
+
+
+def _assert_identical(a, b):
+    assert sorted(a) == sorted(b)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_killed_study_resumes_to_the_uninterrupted_result(tmp_path):
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    rc, text = finish([launch(cli("study", *ARGS, "--out", str(ref)))])[0]
+    assert rc == 0, text[-3000:]
+    assert not (ref / "checkpoint").exists()  # removed once the outputs are written
+
+    saved = _kill_after_first_chunk([launch(cli("study", *ARGS, "--out", str(out)))], out)
+    assert 1 <= saved < 24 and not (out / "metrics.npz").exists()
+
+    # a new run over the unfinished one, or a resume with other options, is refused
+    rc, text = finish([launch(cli("study", *ARGS, "--out", str(out)))])[0]
+    assert rc == 2 and "pass --resume" in text, text[-2000:]
+    rc, text = finish([launch(cli("study", *ARGS, "--seed", "4", "--out", str(out),
+                                  "--resume"))])[0]
+    assert rc == 2 and "cannot resume" in text and "seed" in text, text[-2000:]
+
+    rc, text = finish([launch(cli("study", *ARGS, "--out", str(out), "--resume"))])[0]
+    assert rc == 0, text[-3000:]
+    assert "resuming:" in text
+    _assert_identical(load(out / "metrics.npz"), load(ref / "metrics.npz"))
+    assert not (out / "checkpoint").exists()
+
+
+def test_killed_two_process_study_resumes_on_one_process(tmp_path):
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    args = [*ARGS[:-4], "--bands", "0", "--seed", "3"]  # no band figures: one compile less
+    rc, text = finish([launch(cli("study", *args, "--out", str(ref)), devices=2)])[0]
+    assert rc == 0, text[-3000:]
+    coordinator = f"127.0.0.1:{free_port()}"
+    procs = [launch(cli("study", *args, "--out", str(out), "--distributed", "--coordinator",
+                        coordinator, "--num-processes", "2", "--process-id", str(i),
+                        "--join-timeout", "60")) for i in range(2)]
+    saved = _kill_after_first_chunk(procs, out)
+    assert 1 <= saved < 24 and not (out / "metrics.npz").exists()
+    rc, text = finish([launch(cli("study", *args, "--out", str(out), "--resume"), devices=2)])[0]
+    assert rc == 0, text[-3000:]
+    _assert_identical(load(out / "metrics.npz"), load(ref / "metrics.npz"))
