@@ -90,3 +90,52 @@ def test_cli_rejects_bad_arguments(tmp_path, capsys):
     bad.write_text('{"controller": "avntsmc"}')
     assert main(["reproduce", "--gains", str(bad), "--out", str(tmp_path)]) == 2
     assert "missing keys" in capsys.readouterr().err
+
+
+def _fake_report():
+    """A report with the reproduction's variants and distinct made-up metrics."""
+    from vntsmc_cli.reproduction import VARIANTS
+    from vntsmc_jax import gains_to_dict
+
+    def metrics(i):
+        return {name: {"max_error_after_1_5s": [0.01 * (i + 1), 0.001 * (j + 1)],
+                       "torque_tv_per_s": [100.0 * (i + 1) + j, 1.0]}
+                for j, name in enumerate(paper.CONTROLLERS)}
+
+    variants = [{"variant": label, "options": options, "varsigma": vs, "metrics": metrics(i)}
+                for i, (label, options, vs) in enumerate(VARIANTS[1:], start=1)]
+    return {"metrics": metrics(0), "variants": variants,
+            "gains": {k: gains_to_dict(g) for k, g in paper.GAINS.items()}}
+
+
+def test_varsigma_sweep_separates_the_rate_variants():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from vntsmc_cli.plotting import draw_varsigma_sweep
+
+    rep = _fake_report()
+    fig = draw_varsigma_sweep(rep)
+    ax1, ax2 = fig.axes[:2]
+    swept = [0.001, 0.003, 0.01, 0.03, 0.05, 0.1]
+    ticks = [t.get_text() for t in ax1.get_xticklabels()]
+    assert ticks == ["0.001\n(paper)", "0.003", "0.01", "0.03", "0.05", "0.1"]
+    np.testing.assert_allclose(ax1.get_xticks(), swept)
+    by_label = {ln.get_label(): ln for ln in ax1.lines}
+    index = {0.001: 0, **{v["varsigma"]: i for i, v in enumerate(rep["variants"], start=1)
+                          if not v["options"] and v["varsigma"]}}
+    for j, name in enumerate(paper.CONTROLLERS):
+        line = by_label[name]
+        np.testing.assert_allclose(line.get_xdata(), swept)  # ς only increases along a line
+        np.testing.assert_allclose(line.get_ydata(), [0.01 * (index[vs] + 1) for vs in swept])
+    rates = [(i, v) for i, v in enumerate(rep["variants"], start=1) if "d_scale" in v["options"]]
+    assert len(rates) == 3
+    for i, v in rates:
+        mark = by_label[v["variant"]]  # its own legend entry, not a point of a line
+        assert mark.get_linestyle() == "None" and len(mark.get_xdata()) == 1
+        assert mark.get_xdata()[0] == (v["varsigma"] or 0.001)
+        assert mark.get_ydata()[0] == pytest.approx(0.01 * (i + 1))
+    assert {ln.get_label() for ln in ax2.lines} == set(by_label)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)

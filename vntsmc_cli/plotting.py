@@ -11,7 +11,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["plot_overview", "plot_run", "plot_varsigma_sweep"]
+__all__ = ["draw_varsigma_sweep", "plot_overview", "plot_run", "plot_varsigma_sweep"]
 
 _JOINT_COLORS = ("tab:blue", "tab:red")
 
@@ -77,26 +77,70 @@ def plot_overview(runs: dict, path) -> Path:
     return path
 
 
-def plot_varsigma_sweep(report: dict, path) -> Path:
-    """Tracking error after 1.5 s and chattering index against the boundary layer ς."""
-    rows = [("0.001 (paper)", report["metrics"])]
-    rows += [(f"{v['varsigma']:g}", v["metrics"]) for v in report["variants"] if v["varsigma"]]
+def _sweep_rows(report: dict):
+    """The ς sweep ``[(ς, metrics)]`` (sorted, the paper's ς first) and the adaptation-rate
+    variants ``[(label, ς, metrics)]`` of a reproduction report."""
+    paper_vs = float(np.max(report["gains"]["AVNTSMC"]["varsigma"]))
+    sweep = [(paper_vs, report["metrics"])]
+    rates = []
+    for v in report["variants"]:
+        options = v.get("options") or {}
+        if "d_scale" in options:
+            vs = paper_vs if v["varsigma"] is None else float(v["varsigma"])
+            rates.append((v["variant"], vs, v["metrics"]))
+        elif not options and v["varsigma"] is not None:
+            sweep.append((float(v["varsigma"]), v["metrics"]))
+    return sorted(sweep, key=lambda r: r[0]), rates
+
+
+def draw_varsigma_sweep(report: dict):
+    """The figure of :func:`plot_varsigma_sweep` (returned, not saved).
+
+    One line per controller over the swept ς (the paper's 0.001 and the report's
+    "ς = …" variants, on a log axis); the AVNTSMC adaptation-rate variants ("rates d ÷ 10",
+    …) are separate, individually labelled markers at their ς, not joined to any line.
+    """
+    sweep, rates = _sweep_rows(report)
     names = [k for k in report["metrics"] if k in ("NTSMC1", "NTSMC2", "NTSMC3", "AVNTSMC")]
-    x = np.arange(len(rows))
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
+    xs = [vs for vs, _ in sweep]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.6), layout="constrained")
+    colors = {}
     for name in names:
-        err = [max(m[name]["max_error_after_1_5s"]) for _, m in rows]
-        tv = [max(m[name]["torque_tv_per_s"]) for _, m in rows]
-        ax1.semilogy(x, err, "o-", label=name)
-        ax2.semilogy(x, tv, "o-", label=name)
+        err = [max(m[name]["max_error_after_1_5s"]) for _, m in sweep]
+        tv = [max(m[name]["torque_tv_per_s"]) for _, m in sweep]
+        (line,) = ax1.plot(xs, err, "o-", label=name)
+        ax2.plot(xs, tv, "o-", color=line.get_color(), label=name)
+        colors[name] = line.get_color()
+    for (label, vs, m), marker in zip(rates, ("s", "^", "D", "v", "P", "X"), strict=False):
+        style = dict(ls="none", marker=marker, ms=8, mfc="none", mew=1.5,
+                     color=colors.get("AVNTSMC", "k"), label=label)
+        ax1.plot([vs], [max(m["AVNTSMC"]["max_error_after_1_5s"])], **style)
+        ax2.plot([vs], [max(m["AVNTSMC"]["torque_tv_per_s"])], **style)
+    labels = [f"{vs:g}" + ("\n(paper)" if i == 0 else "") for i, vs in enumerate(xs)]
     for ax in (ax1, ax2):
-        ax.set_xticks(x, [r[0] for r in rows], rotation=20)
-        ax.set_xlabel("boundary layer ς")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xticks(xs, labels)
+        ax.minorticks_off()
+        ax.set_xlabel("boundary layer ς (both joints)")
         ax.grid(alpha=0.3, which="both")
     ax1.set_ylabel("max |e| after 1.5 s (rad)")
     ax2.set_ylabel("torque total variation (N·m/s)")
-    ax1.legend(fontsize=8)
-    fig.suptitle("Effect of the boundary layer ς (both joints, all controllers)")
+    fig.legend(*ax1.get_legend_handles_labels(), loc="outside lower center", ncol=4,
+               fontsize=8)
+    fig.suptitle("Effect of the boundary layer ς (both joints, all controllers); "
+                 "markers: AVNTSMC with slower adaptation")
+    return fig
+
+
+def plot_varsigma_sweep(report: dict, path) -> Path:
+    """Tracking error after 1.5 s and chattering index against the boundary layer ς.
+
+    Args:
+        report: the dict of :func:`~vntsmc_cli.reproduction.run_reproduction` (with variants).
+        path: PNG file.
+    """
+    fig = draw_varsigma_sweep(report)
     path = Path(path)
     fig.savefig(path, dpi=100)
     plt.close(fig)
