@@ -1,0 +1,198 @@
+"""Gradient estimators of the Gaussian-smoothed loss, as pure NumPy functions.
+
+With ``ε_i ~ N(0, I)`` and ``M`` antithetic pairs ``θ ± σ ε_i``, the smoothed loss
+``L_σ(θ) = E L(θ + σ ε)`` has two Monte-Carlo gradient estimates from the same batch:
+
+* **zeroth order** (:func:`zeroth_order`): ``Σ_i (L(θ+σε_i) − L(θ−σε_i)) ε_i / (2σM)``,
+  unbiased for ``∇L_σ`` whatever ``L`` is (discontinuities included), but noisy:
+  on a linear loss its variance is ``(d + 1) ||∇L||² / M``;
+* **first order** (:func:`first_order_mean`): the average of the pathwise gradients
+  ``∇L(θ ± σε_i)``, unbiased only where ``L`` is continuous between the samples (a jump
+  contributes nothing to any pathwise gradient) and exact on a quadratic.
+
+:func:`alpha_blend` interpolates them as in Suh et al., "Do Differentiable Simulators Give
+Better Policy Gradients?" (ICML 2022): ``α ∇FO + (1 − α) ∇ZO`` with the variance-minimizing
+``α = var_ZO / (var_FO + var_ZO)``, and ``α = 0`` when the first-order samples are not
+finite or fail a confidence test (see :func:`alpha_blend`).  :func:`cosine` compares
+directions for diagnostics.
+
+Variances are ``trace(sample covariance) / n``, the variance of the estimate itself.
+Nothing here warns on overflow: a variance that overflows is ``inf``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["Blend", "Estimate", "alpha_blend", "cosine", "first_order_mean", "zeroth_order"]
+
+EXPLODE = 100.0  # first_order_mean: drop gradients above this x the median norm
+Z = 3.0  # alpha_blend: z-test threshold on the first/zeroth-order gap
+
+
+class Estimate(NamedTuple):
+    """A Monte-Carlo gradient estimate."""
+
+    mean: np.ndarray  # (d,) the estimate (zeros when n = 0)
+    variance: float  # trace of the samples' covariance / n (inf when n < 2)
+    n: int  # samples used
+    dropped: int  # samples left out (non-finite or exploding)
+
+
+class Blend(NamedTuple):
+    """Output of :func:`alpha_blend`."""
+
+    gradient: np.ndarray | None  # (d,) α ∇FO + (1 − α) ∇ZO; None: no usable sample
+    alpha: float  # weight of the first-order estimate
+    zeroth: Estimate  # over the pairs with finite losses
+    first: Estimate  # pair-averaged pathwise gradients (raw mean, nothing dropped)
+    gap: float  # ||∇FO − ∇ZO||
+    threshold: float  # the confidence test's bound on ``gap``
+    reason: str  # why α is what it is: see :func:`alpha_blend`
+
+
+def _variance(samples: np.ndarray) -> float:
+    """``trace(cov(samples)) / n`` for ``samples (n, d)``; inf when n < 2 or on overflow."""
+    n = samples.shape[0]
+    if n < 2:
+        return float("inf")
+    with np.errstate(over="ignore", invalid="ignore"):
+        c = samples - samples.mean(axis=0)
+        v = float(np.sum(c * c) / ((n - 1) * n))
+    return v if np.isfinite(v) else float("inf")
+
+
+def _norms(x: np.ndarray) -> np.ndarray:
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.sqrt(np.sum(x * x, axis=-1))
+
+
+def zeroth_order(losses_plus: np.ndarray, losses_minus: np.ndarray, eps: np.ndarray,
+                 sigma: float) -> Estimate:
+    """Antithetic Gaussian-smoothing (zeroth-order) gradient estimate.
+
+    Args:
+        losses_plus: ``(M,)`` losses at ``θ + σ ε_i``.
+        losses_minus: ``(M,)`` losses at ``θ − σ ε_i``.
+        eps: ``(M, d)`` the standard normal directions ``ε_i``.
+        sigma: smoothing scale ``σ > 0``.
+
+    Returns:
+        :class:`Estimate` over the pairs whose two losses are finite (the others are
+        dropped: a difference of infinities has no value).
+    """
+    lp, lm = np.asarray(losses_plus, float), np.asarray(losses_minus, float)
+    eps = np.asarray(eps, float)
+    ok = np.isfinite(lp) & np.isfinite(lm)
+    with np.errstate(over="ignore", invalid="ignore"):
+        samples = ((lp[ok] - lm[ok]) / (2.0 * sigma))[:, None] * eps[ok]
+    n = int(ok.sum())
+    mean = samples.mean(axis=0) if n else np.zeros(eps.shape[1])
+    return Estimate(mean, _variance(samples), n, int(lp.size - n))
+
+
+def first_order_mean(grads: np.ndarray, *, explode: float = EXPLODE) -> Estimate:
+    """Robust average of pathwise gradient samples.
+
+    Rows that are not finite are dropped, and so are rows whose norm exceeds
+    ``explode`` × the median norm of the finite rows (exploding gradients of a chattering
+    loop reach 1e37).  The default 100 keeps a legitimately steep sample: a continuous
+    cliff 50-100 x steeper than the surrounding slope is what makes the average see the
+    cliff (measured on the tests' continuous cliff, M = 8, 400 draws: with 10 the average
+    lost it and pointed the wrong way on 77 % of draws instead of 6 %).
+
+    Args:
+        grads: ``(n, d)`` pathwise gradients at the samples.
+        explode: outlier factor on the median norm (``inf``: keep every finite row).
+
+    Returns:
+        :class:`Estimate` of the kept rows.
+    """
+    g = np.asarray(grads, float)
+    finite = np.all(np.isfinite(g), axis=1)
+    norms = _norms(g)
+    keep = finite & np.isfinite(norms)
+    if keep.any():
+        med = float(np.median(norms[keep]))
+        if med > 0:
+            keep &= norms <= explode * med
+    kept = g[keep]
+    mean = kept.mean(axis=0) if len(kept) else np.zeros(g.shape[1])
+    return Estimate(mean, _variance(kept), int(keep.sum()), int(g.shape[0] - keep.sum()))
+
+
+def alpha_blend(losses_plus: np.ndarray, losses_minus: np.ndarray, grads_plus: np.ndarray,
+                grads_minus: np.ndarray, eps: np.ndarray, sigma: float, *,
+                z: float = Z) -> Blend:
+    """The α-order gradient estimate of Suh et al. (2022) from one antithetic batch.
+
+    Pairs with a non-finite loss are dropped from both estimates.  The first-order
+    sample of pair ``i`` is ``fo_i = (∇L(θ+σε_i) + ∇L(θ−σε_i)) / 2`` (raw: an exploding
+    sample is not dropped but inflates ``var_FO``, which drives α to 0), the zeroth-order
+    one ``zo_i`` as in :func:`zeroth_order`.  Then:
+
+    * a pair with finite losses but a non-finite gradient: ``α = 0`` (``"non-finite"``);
+    * ``var_FO`` overflows: ``α = 0`` (``"exploding"``);
+    * **confidence test** (``"disagree"``): ``α = 0`` when ``||∇FO − ∇ZO|| > z √v₀``.
+      ``v₀`` is the gap's variance *predicted from the pathwise samples* under the
+      hypothesis that they explain the losses (no jump between ``θ ± σε_i``: the loss
+      difference is the trapezoid integral ``σ ε_i · (g₊ + g₋)``, so ``zo_i ≈ ε_i ε_iᵀ
+      fo_i``): ``v₀ = trace cov((I − ε_i ε_iᵀ) fo_i) / n``.  A z-test against the gap's
+      own sample variance would have almost no power: a cliff shows up in one or two
+      pairs, whose huge ``zo_i`` inflate the very variance they are tested against
+      (measured on the tests' jump, M = 8, 400 draws: detected on 10 % of draws at z = 3,
+      against 91 % with ``v₀``; on smooth losses (a quadratic, a quartic plus a cosine)
+      ``v₀`` rejected none of 400 draws in d = 10 and 10-11 % in d = 1, which then cost
+      only a noisier, unbiased step);
+    * otherwise ``α = var_ZO / (var_FO + var_ZO)`` (``"variance"``; 1 when both are 0).
+
+    Args:
+        losses_plus, losses_minus: ``(M,)`` losses at ``θ ± σ ε_i``.
+        grads_plus, grads_minus: ``(M, d)`` pathwise gradients there.
+        eps: ``(M, d)`` directions.
+        sigma: smoothing scale.
+        z: threshold of the confidence test, in standard deviations.
+
+    Returns:
+        :class:`Blend`; ``gradient`` is None when no pair has finite losses.
+    """
+    lp, lm = np.asarray(losses_plus, float), np.asarray(losses_minus, float)
+    gp, gm, eps = (np.asarray(a, float) for a in (grads_plus, grads_minus, eps))
+    zo = zeroth_order(lp, lm, eps, sigma)
+    ok = np.isfinite(lp) & np.isfinite(lm)
+    gp, gm, e = gp[ok], gm[ok], eps[ok]
+    fo_ok = np.all(np.isfinite(gp), axis=1) & np.all(np.isfinite(gm), axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        fo = (gp[fo_ok] + gm[fo_ok]) / 2
+    n = len(fo)
+    first = Estimate(fo.mean(axis=0) if n else np.zeros(eps.shape[1]), _variance(fo), n,
+                     int(lp.size - n))
+    if zo.n == 0:
+        return Blend(None, 0.0, zo, first, float("nan"), float("nan"), "no samples")
+    if not fo_ok.all():
+        return Blend(zo.mean, 0.0, zo, first, float("nan"), float("nan"), "non-finite")
+    if not np.isfinite(first.variance) or not np.all(np.isfinite(first.mean)):
+        return Blend(zo.mean, 0.0, zo, first, float("nan"), float("nan"), "exploding")
+    gap = float(np.linalg.norm(first.mean - zo.mean))
+    with np.errstate(over="ignore", invalid="ignore"):
+        pred = fo - e * np.sum(e * fo, axis=1, keepdims=True)
+    threshold = z * float(np.sqrt(_variance(pred)))
+    if not gap <= threshold:
+        return Blend(zo.mean, 0.0, zo, first, gap, threshold, "disagree")
+    total = first.variance + zo.variance
+    alpha = 1.0 if total == 0 else float(zo.variance / total)
+    if not np.isfinite(alpha):  # var_ZO = inf (one pair): the first order alone
+        alpha = 1.0
+    grad = alpha * first.mean + (1.0 - alpha) * zo.mean
+    return Blend(grad, alpha, zo, first, gap, threshold, "variance")
+
+
+def cosine(a: np.ndarray, b: np.ndarray) -> float:
+    """Cosine of the angle between two vectors; NaN when either is zero or not finite."""
+    a, b = np.asarray(a, float).ravel(), np.asarray(b, float).ravel()
+    na, nb = _norms(a), _norms(b)
+    if not (np.isfinite(na) and np.isfinite(nb) and na > 0 and nb > 0):
+        return float("nan")
+    return float(np.dot(a / na, b / nb))
