@@ -1,0 +1,30 @@
+"""Tuning methods over an abstract evaluator, run by :func:`tuning.driver.run_method`.
+
+:data:`METHODS` maps a method's name to its factory (keyword arguments: the method's
+settings, each with a documented default)::
+
+    from tuning.methods import METHODS
+    method = METHODS["cmaes"](sigma=0.3)
+"""
+
+from collections.abc import Callable
+
+from .base import Evaluator, Method, Query, Result, make_result
+from .cma import cma_es, sep_cma_es
+from .hybrid import hybrid
+from .pathwise import pathwise
+from .random_search import random_search
+from .smoothed import alpha_order, smoothed
+
+__all__ = ["METHODS", "Evaluator", "Method", "Query", "Result", "alpha_order", "cma_es",
+           "hybrid", "make_result", "pathwise", "random_search", "sep_cma_es", "smoothed"]
+
+METHODS: dict[str, Callable[..., Method]] = {
+    "random": random_search,
+    "cmaes": cma_es,
+    "sep-cmaes": sep_cma_es,
+    "gradient": pathwise,
+    "smoothed": smoothed,
+    "alpha": alpha_order,
+    "hybrid": hybrid,
+}
