@@ -7,7 +7,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-__all__ = ["comparison_lines", "metric_row", "write_figures", "write_report"]
+__all__ = ["metric_row", "plot_progress", "trajectories", "write_figures", "write_report"]
 
 
 def metric_row(name: str, objective: float, m) -> dict:
@@ -28,125 +28,121 @@ def _fmt(v):
     return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
 
 
-def write_report(path, *, initial, tuned, rows, comparison, config, wall) -> None:
-    """Write ``report.md``."""
+def write_report(path, summary: dict, *, initial, tuned) -> None:
+    """Write ``report.md`` of a tuning run from its ``summary.json`` content."""
     from vntsmc_jax import gains_to_dict
 
+    c = summary["config"]
     gi, gt = gains_to_dict(initial), gains_to_dict(tuned)
     lines = ["# Gain tuning report", "",
-             f"Controller: {gt['controller']}; plant: {config['plant']}; "
-             f"{config['train']} training realizations ({config['train_horizon']} s), "
-             f"{config['validate']} validation realizations ({config['validate_horizon']} s), "
-             f"seed {config['seed']}. Total wall time {wall:.0f} s.", "",
-             "## Gains", "", "| gain | initial | tuned |", "| --- | --- | --- |"]
+             f"Plant {c['plant']}, controller {c['controller']}; {c['train']} training "
+             f"realizations ({c['train_horizon']:g} s), {c['validate']} validation, "
+             f"{c['test']} test and {c['stress']} stress realizations (every spread x"
+             f"{c['stress_factor']:g}), {c['validate_horizon']:g} s; seed {c['seed']}. Methods "
+             f"{', '.join(c['methods'])}, {c['budget_seconds_per_method']:.0f} s of search "
+             f"each from the same widened start (compilation excluded, reported). Total wall "
+             f"time {summary['wall_seconds']:.0f} s, peak RSS {summary['peak_rss_mb']:.0f} MB.",
+             "", f"**Lowest validation objective: `{summary['best_method']}`**, its gains are "
+             "`tuned_gains.json` (each method's own: `gains_<method>.json`). Decisions used the "
+             "validation set only; the test and stress sets were scored once, here.", "",
+             "## Methods", "",
+             "| method | gradient | train | validation | test | test diverged | stress | "
+             "stress diverged | evaluations/s | compile [s] | stop | objective under "
+             "σ = 0.05 log-gain perturbations (median / worst, training) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, r in summary["methods"].items():
+        eps = r.get("evaluations_per_second")
+        pert = r.get("perturbation")
+        ptxt = (f"{pert['at_point']:.4g} → {pert['median']:.4g} / {pert['worst']:.4g}"
+                if pert else "-")
+        lines.append(
+            f"| {name} | {'yes' if r['uses_gradient'] else 'no'} | {r['train']:.4g} | "
+            f"{r['validation']:.4g} | {r['test_objective']:.4g} | {r['test_diverged']} | "
+            f"{r['stress_objective']:.4g} | {r['stress_diverged']} | "
+            f"{'-' if eps is None else f'{eps:.1f}'} | {r['compile_seconds']:.1f} | "
+            f"{r['stop']} | {ptxt} |")
+    lines += ["", "## Test and stress sets: presets and tuned gains", "",
+              "Means over non-diverged realizations (objective: the risk over all of them).", "",
+              "| gains | set | objective | tracking MSE | torque TV | p95 max abs(e) after "
+              "settle | saturated fraction | diverged |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    rows = dict(summary["presets"])
+    for name, r in summary["methods"].items():
+        rows[f"tuned: {name}"] = {"test": r["test_metrics"], "stress": r["stress_metrics"]}
+    for name, sc in rows.items():
+        for which in ("test", "stress"):
+            m = sc[which]
+            lines.append(f"| {name} | {which} | {m['objective']:.4g} | {_fmt(m['mse'])} | "
+                         f"{_fmt(m['tv'])} | {_fmt(m['max_err_p95'])} | {m['sat_frac']:.3f} | "
+                         f"{m['diverged']}/{m['realizations']} |")
+    lines += ["", "## Gains", "", "| gain | initial | tuned |", "| --- | --- | --- |"]
     for k in gt:
-        if k != "controller":
-            lines.append(f"| {k} | {gi[k]} | {_fmt(np.atleast_1d(gt[k]))} |")
-    lines += ["", "## Validation (realizations never seen in training)", "",
-              "Means over non-diverged realizations; objective = risk of the weighted sum "
-              "(lower is better).", "",
-              "| controller | objective | tracking MSE [rad²] | torque TV [N·m/s] | "
-              "p95 max abs(e) after settle [rad] | saturated fraction | diverged |",
-              "| --- | --- | --- | --- | --- | --- | --- |"]
-    for r in rows:
-        lines.append(f"| {r['name']} | {r['objective']:.4g} | {_fmt(r['mse'])} | {_fmt(r['tv'])} "
-                     f"| {_fmt(r['max_err_p95'])} | {r['sat_frac']:.3f} | "
-                     f"{r['diverged']}/{r['realizations']} |")
-    c = comparison
-    lines += ["", "## Gradient vs gradient-free baselines at equal wall time", ""]
-    lines += comparison_lines(c)
-    lines += ["",
-              "Figures: `loss_curves.png`, `nominal_before_after.png`, `validation_bands.png`.",
-              ""]
+        if k not in ("controller", "schedule"):
+            lines.append(f"| {k} | {gi.get(k)} | {_fmt(np.atleast_1d(gt[k]))} |")
+    lines += ["", "Figures: `progress.png` (best validation objective against search time, "
+              "one line per method), `nominal_before_after.png`, `test_bands.png`.", ""]
     Path(path).write_text("\n".join(lines))
 
 
-def comparison_lines(c: dict) -> list:
-    """Plain statements of the gradient-vs-baseline comparison (report and CLI)."""
-    wv = c.get("widened_validation", float("nan"))
-    stop = f"; stopped on {c['gradient_stop']}" if c.get("gradient_stop") else ""
-    out = [f"- Gradient tuner: ς widening ({c.get('widening_wall', float('nan')):.0f} s, "
-           f"forward only) then gradient descent (Adam direction, line search; "
-           f"{c.get('adam_iterations', 0)} iterations, {c.get('adam_wall', float('nan')):.0f} s"
-           f"{stop}): validation objective {c['gradient_validation']:.4g}; after the widening "
-           f"alone {wv:.4g}."]
-    if "fair_baseline_validation" in c:
-        fv = c["fair_baseline_validation"]
-        out.append(f"- Fair baseline (same start as the gradient: the widened gains; the "
-                   f"gradient's wall time): random search, {c['fair_baseline_evaluations']} "
-                   f"evaluations in {c['fair_baseline_wall']:.0f} s: validation objective "
-                   f"{fv:.4g}.")
-        gv = c["gradient_validation"]
-        if gv < fv:
-            out.append(f"- The gradient beats the fair baseline: {gv:.4g} < {fv:.4g} "
-                       f"({100 * (fv - gv) / fv:.1f} % lower objective).")
-        else:
-            out.append(f"- The gradient does NOT beat the fair baseline: {gv:.4g} >= {fv:.4g}. "
-                       "Gradient descent stops where a step along the gradient meets a cliff "
-                       "of the objective (a realization changing regime), which random steps "
-                       "jump over.")
-    out.append(f"- Paper-start baseline (random search from the initial gains, no widening, "
-               f"the whole gradient stage's wall time): {c['baseline_evaluations']} evaluations "
-               f"in {c['baseline_wall']:.0f} s: validation objective "
-               f"{c['baseline_validation']:.4g}.")
-    if c.get("best_gains_file"):
-        out.append(f"- Lowest validation objective of this run: {c['best_method']} "
-                   f"(`{c['best_gains_file']}`).")
-    return out
+def plot_progress(path, histories: dict, *, title: str = "", ax=None):
+    """Best validation objective against search seconds, one line per method.
+
+    ``histories``: ``{method: RunResult.history}``, or ``{method: [history, ...]}`` for
+    several seeds (median line and the band between the other runs' extremes).
+    """
+    import matplotlib.pyplot as plt
+
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(8, 4.5))
+    for name, hs in histories.items():
+        hs = hs if isinstance(hs, list | tuple) else [hs]
+        curves = []
+        for h in hs:
+            t = np.asarray(h.get("seconds", []), float)
+            v = np.asarray([np.nan if x is None else x for x in h.get("best_validation", [])],
+                           float)
+            ok = np.isfinite(v)
+            if ok.any():
+                curves.append((t[ok], v[ok]))
+        if not curves:
+            continue
+        end = max(c[0][-1] for c in curves)
+        grid = np.linspace(0.0, end, 200)
+        ys = np.array([np.interp(grid, t, v, left=np.nan) for t, v in curves])
+        for i, (t, v) in enumerate(curves):  # hold the last value: step function
+            idx = np.searchsorted(t, grid, side="right") - 1
+            ys[i] = np.where(idx >= 0, v[np.clip(idx, 0, None)], np.nan)
+        import warnings
+
+        with warnings.catch_warnings():  # columns before a seed's first value are all NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med = np.nanmedian(ys, axis=0) if len(ys) > 1 else ys[0]
+            lo, hi = np.nanmin(ys, axis=0), np.nanmax(ys, axis=0)
+        (line,) = ax.plot(grid, med, label=name, lw=1.6)
+        if len(ys) > 1:
+            ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
+    ax.set_yscale("log")
+    ax.set_xlabel("search time [s] (compilation excluded)")
+    ax.set_ylabel("best validation objective")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=9)
+    if own:
+        fig.tight_layout()
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return ax
 
 
-def write_figures(out, history, *, nominal_before, nominal_after, bands, scenario) -> None:
-    """Loss curves, nominal tracking error/torque before/after, validation error bands.
+def write_figures(out, *, nominal_before, nominal_after, bands, scenario) -> None:
+    """Nominal tracking error and input before/after, and test-set error bands.
 
     Every degree of freedom of ``scenario`` is drawn, labelled with its DOF names and units.
     """
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.2))
-    it = history["iteration"]
-    nan = lambda xs: [np.nan if v is None else v for v in xs]  # noqa: E731
-    ax.semilogy(it, nan(history["loss"]), label="training")
-    ax.semilogy(history["val_iteration"], history["val_loss"], "o-", label="validation")
-    ax.set_xlabel("gradient iteration")
-    ax.set_ylabel("objective")
-    ax.set_title("Gradient descent after the ς widening")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    w0 = float(history.get("widening_wall", 0.0))
-    loss = nan(history["loss"])
-    if history.get("loss_after") and loss:
-        # θ_0 from the end of the widening; each later iterate from the end of its step.
-        bx.step(np.r_[w0, w0 + np.asarray(history["wall"])], [loss[0]] +
-                nan(history["loss_after"]), where="post",
-                label="widening, then gradient (training batch)")
-    else:
-        bx.semilogy(w0 + np.asarray(history["wall"]), loss,
-                    label="widening, then gradient (training batch)")
-
-    def searched(h, offset, label):
-        end = h.get("end", h["wall"][-1])
-        bx.step(offset + np.r_[h["wall"], end], h["train"] + h["train"][-1:], where="post",
-                label=label)
-
-    if history.get("fair_baseline"):
-        searched(history["fair_baseline"], w0,
-                 "fair baseline: widening, then random search (best so far)")
-    if history.get("baseline"):
-        searched(history["baseline"], 0.0,
-                 "paper-start baseline: random search only (best so far)")
-    bx.set_yscale("log")
-    if w0:
-        bx.axvline(w0, color="0.5", lw=0.8, ls=":")
-    bx.set_xlabel("wall time since the start [s] (compilation included; dotted: widening done)")
-    bx.set_ylabel("training objective")
-    bx.set_title("Gradient vs random search at equal time")
-    bx.grid(True, which="both", alpha=0.3)
-    bx.legend(fontsize=9)
-    fig.tight_layout()
-    fig.savefig(out / "loss_curves.png", dpi=120)
-    plt.close(fig)
-
     n = scenario.n
     names = scenario.dof_labels()
     xu = f" [{scenario.x1_unit}]" if scenario.x1_unit else ""
@@ -183,12 +179,12 @@ def write_figures(out, history, *, nominal_before, nominal_after, bands, scenari
             axs[j].semilogy(t, np.maximum(med, 1e-6), label=f"{lab} median")
             axs[j].fill_between(t, np.maximum(lo, 1e-6), np.maximum(hi, 1e-6), alpha=0.25,
                                 label=f"{lab} 5-95 %")
-        axs[j].set_title(f"{names[j]}: |e| over validation realizations{xu}")
+        axs[j].set_title(f"{names[j]}: |e| over test realizations{xu}")
         axs[j].set_xlabel("t [s]")
         axs[j].grid(True, which="both", alpha=0.3)
         axs[j].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "validation_bands.png", dpi=120)
+    fig.savefig(out / "test_bands.png", dpi=120)
     plt.close(fig)
 
 

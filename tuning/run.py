@@ -2,8 +2,9 @@
 
 Config file (JSON or TOML) keys, all optional: ``train_horizon``, ``validate_horizon``,
 ``weights`` (fields of :class:`~tuning.objective.Weights`), ``gradient`` (fields of
-:class:`~tuning.problem.GradientOptions`), ``optimizer`` (fields of
-:class:`~tuning.optimize.TuneConfig`), ``uncertainty`` (the study's uncertainty model:
+:class:`~tuning.problem.GradientOptions`), ``methods`` (a table per method name of
+keyword arguments of its factory in :data:`tuning.methods.METHODS`, e.g.
+``[methods.cmaes] sigma = 0.5``), ``uncertainty`` (the study's uncertainty model:
 a path to a ``vntsmc study --config`` file, relative to the config file, or the same
 table inline; default :func:`~vntsmc_jax.default_uncertainty`), ``free`` (list of gain
 names), ``continuation`` (bool).  Unknown keys are errors.
@@ -24,42 +25,46 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from vntsmc_jax import (
     default_uncertainty,
     get_scenario,
     load_gains,
     load_uncertainty,
-    sample_realizations,
     save_gains,
     study_loop,
 )
 from vntsmc_jax.uncertainty import nominal_realizations, uncertainty_from_dict
 
-from .baseline import continuation, random_search
+from .baseline import continuation
+from .driver import RunResult, run_method
+from .evaluator import ProblemEvaluator
+from .methods import METHODS
 from .objective import Weights
-from .optimize import TuneConfig, tune
-from .parameterization import (
-    parameterize,
-    raw_from_json,
-    raw_to_json,
-    to_gains,
-    to_raw,
-)
+from .parameterization import parameterize, raw_from_json, raw_to_json, to_raw
 from .problem import GradientOptions, TuningProblem, take
-from .report import comparison_lines, metric_row, trajectories, write_figures, write_report
+from .report import (
+    metric_row,
+    plot_progress,
+    trajectories,
+    write_figures,
+    write_report,
+)
+from .splits import STRESS_FACTOR, Splits, make_splits
 
-__all__ = ["DEFAULT_BUDGET", "default_horizons", "load_config", "run_tuning", "uncertainty_of"]
+__all__ = ["AUTO_METHODS", "DEFAULT_BUDGET", "default_horizons", "load_config",
+           "resolve_methods", "run_tuning", "uncertainty_of"]
 
-#: Default tuning budget [s]: a third for the gradient stage (widening + gradient descent), then the
-#: fair baseline (the gradient's time) and the paper-start baseline (the whole stage's time), so
-#: that the whole default job (with validation and figures) stays under 5 minutes on 2
-#: CPU cores.
-DEFAULT_BUDGET = 200.0
+#: Default search budget [s] of ``vntsmc tune``, shared equally by the methods it runs
+#: (compilation, the ς widening, validation, test and figures come on top).
+DEFAULT_BUDGET = 90.0
+#: What ``--method auto`` runs (see the README for the measurement behind the choice).
+AUTO_METHODS = ("cmaes", "random")
 
-_TOP = {"train_horizon", "validate_horizon", "weights", "gradient", "optimizer", "uncertainty",
+_TOP = {"train_horizon", "validate_horizon", "weights", "gradient", "methods", "uncertainty",
         "free", "continuation"}
-_SECTIONS = {"weights": Weights, "gradient": GradientOptions, "optimizer": TuneConfig}
+_SECTIONS = {"weights": Weights, "gradient": GradientOptions}
 
 
 def load_config(path) -> dict:
@@ -87,6 +92,13 @@ def load_config(path) -> dict:
     bad = set(cfg) - _TOP
     if bad:
         raise ValueError(f"{path}: unknown config keys {sorted(bad)}; allowed {sorted(_TOP)}")
+    if "methods" in cfg:
+        if not isinstance(cfg["methods"], dict) or not all(
+                isinstance(v, dict) for v in cfg["methods"].values()):
+            raise ValueError(f"{path}: 'methods' must be a table of tables (one per method)")
+        unk = set(cfg["methods"]) - set(METHODS)
+        if unk:
+            raise ValueError(f"{path}: unknown methods {sorted(unk)}; allowed {list(METHODS)}")
     for sec, cls in _SECTIONS.items():
         if sec in cfg:
             if not isinstance(cfg[sec], dict):
@@ -136,176 +148,240 @@ def uncertainty_of(cfg: dict, scenario):
     return uncertainty_from_dict(u, scenario)
 
 
-def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, validate=64,
-               steps=40, budget_seconds=DEFAULT_BUDGET, seed=0, out="results/tune", resume=False,
-               plant="arm", progress=True) -> dict:
-    """Run the whole job and write ``tuned_gains.json``, ``history.json``, ``report.md``, figures.
+def resolve_methods(method) -> tuple[str, ...]:
+    """``"auto"``, one name, a comma-separated list or a sequence -> method names."""
+    if method in (None, "auto"):
+        return AUTO_METHODS
+    names = tuple(method.split(",")) if isinstance(method, str) else tuple(method)
+    names = tuple(n.strip() for n in names if n.strip())
+    bad = [n for n in names if n not in METHODS]
+    if bad or not names:
+        raise ValueError(f"unknown method(s) {bad}; choose from auto, {', '.join(METHODS)}")
+    return names
 
-    ``budget_seconds`` is the tuning budget.  A third goes to the gradient stage (ς
-    widening, then gradient descent with a line search, compilation included; it stops
-    early after ``steps`` iterations, on patience, or when the line search finds no
-    descent).  Two random-search baselines follow, over the same parameterization
-    and training objective:
 
-    * the *fair* baseline starts where the gradient starts (the widened gains) and gets its
-      wall time: it tests whether the gradients pay off;
-    * the *paper-start* baseline starts from the initial gains and gets the whole
-      gradient stage's wall time (widening + gradient): it tests the whole pipeline.
+def perturbation_degradation(ev: ProblemEvaluator, theta, *, sigma: float = 0.05,
+                             samples: int = 8, seed: int = 0) -> dict:
+    """How the training objective degrades under log-gain perturbations ``θ + σ ε``.
 
-    Validation of the table and the figures come on top (about 30-60 s here).
-    ``None``: no budget.
-
-    Horizons (config ``train_horizon``, ``validate_horizon``) and the objective's settle
-    time (``weights.settle_time``) default to 2 s / 4 s / 0.5 s on the arm, and to half
-    the scenario's horizon for both / a tenth of it for other plants.
-
-    Returns a summary dict (also written to ``summary.json``).
+    Returns ``{"sigma", "at_point", "median", "worst"}`` (training objective at θ, median
+    and worst over ``samples`` perturbations, scored in one batched call).
     """
-    t_start = time.time()
-    cpu_start = time.process_time()
-    cfg = load_config(config)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    sc = get_scenario(plant)
+    rng = np.random.default_rng(seed)
+    pts = np.asarray(theta)[None] + sigma * rng.standard_normal((samples, ev.dim))
+    f = ev.losses(np.vstack([np.asarray(theta)[None], pts]))
+    f = np.where(np.isfinite(f), f, np.inf)
+    return {"sigma": sigma, "at_point": float(f[0]), "median": float(np.median(f[1:])),
+            "worst": float(np.max(f[1:]))}
+
+
+def _score(pb, gains, splits: Splits) -> dict:
+    out = {}
+    for which in ("validate", "test", "stress"):
+        batch = getattr(splits, which)
+        v, _, m = pb.objective(gains, batch, "validate")
+        out[which] = metric_row(which, v, m)
+    return out
+
+
+def _check_inputs(controller, train, validate, test, stress):
     if controller not in ("avntsmc", "ntsmc"):
         raise ValueError(f"--controller must be avntsmc or ntsmc, got {controller!r}")
+    for name, v in (("--train", train), ("--validate", validate), ("--test", test),
+                    ("--stress", stress)):
+        if int(v) < 1:
+            raise ValueError(f"{name} must be >= 1, got {v}")
+
+
+def setup(*, config=None, controller="avntsmc", init="paper", train=16, validate=64, test=64,
+          stress=64, seed=0, plant="arm", stress_factor=STRESS_FACTOR):
+    """The scenario, initial gains, splits, problem and evaluator of a tuning job."""
+    cfg = load_config(config)
+    _check_inputs(controller, train, validate, test, stress)
+    sc = get_scenario(plant)
     if init == "paper":
         g0 = sc.gains[sc.preset(controller)]
     else:
         g0 = load_gains(init, n=sc.plant.n)
         if (controller == "ntsmc") != (type(g0).__name__ == "NTSMCGains"):
             raise ValueError(f"{init}: gains are not {controller} gains")
-    if train < 1 or validate < 1 or steps < 0:
-        raise ValueError("--train and --validate must be >= 1 and --steps >= 0")
     th, vh, settle = default_horizons(sc, cfg)
     weights = _section(cfg, "weights", settle_time=settle)
     gopts = _section(cfg, "gradient")
-    ocfg = _section(cfg, "optimizer", steps=steps)
     unc = uncertainty_of(cfg, sc)
     par = parameterize(g0, free=cfg.get("free"))
-    key = jax.random.key(seed)
-    va = sample_realizations(unc, key, validate, sc)  # = vntsmc study --seed SEED
-    tr = sample_realizations(unc, jax.random.fold_in(key, 1), train, sc)
-    pb = TuningProblem(sc, par, tr, va, weights=weights, gradient=gopts,
-                       measurement_noise=unc.has_measurement_noise,
-                       train_horizon=th, validate_horizon=vh)
-    raw0 = to_raw(par)
-    # Stage 1 (forward only): leave the chattering regime where gradients overflow.
+    splits = make_splits(unc, sc, seed=seed, train=train, validate=validate, test=test,
+                         stress=stress, stress_factor=stress_factor)
+    pb = TuningProblem(sc, par, splits.train, splits.validate, weights=weights, gradient=gopts,
+                       measurement_noise=unc.has_measurement_noise, train_horizon=th,
+                       validate_horizon=vh)
+    return {"cfg": cfg, "scenario": sc, "g0": g0, "par": par, "splits": splits, "problem": pb,
+            "evaluator": ProblemEvaluator(pb), "uncertainty": unc}
+
+
+def widen(job, *, out: Path, resume: bool, progress: bool) -> tuple[np.ndarray, list, float]:
+    """The shared start of every method: ς widened by forward simulations (stage 0)."""
+    pb, ev = job["problem"], job["evaluator"]
     t0 = time.time()
+    raw0 = to_raw(job["par"])
     scores = []
     wide_file = out / "widened_raw.json"
-    if cfg.get("continuation", True) and not resume:
+    if resume and wide_file.exists():
+        raw0 = raw_from_json(job["par"], json.loads(wide_file.read_text()))
+    elif job["cfg"].get("continuation", True):
         if progress:
-            print("boundary-layer continuation (gradients overflow in the chattering regime):")
+            print("start: widening the boundary layer ς (forward simulations only):")
         raw0, scores = continuation(pb, raw0, progress=progress)
         wide_file.write_text(json.dumps(raw_to_json(raw0)))
-    elif resume and wide_file.exists():
-        raw0 = raw_from_json(par, json.loads(wide_file.read_text()))
-    raw_wide = dict(raw0)
-    cont_wall = time.time() - t0
-    budget = math.inf if budget_seconds is None else float(budget_seconds) / 3
-    if not budget > 0:
+    return ev.flatten(raw0), scores, time.time() - t0
+
+
+def _row(name, res: RunResult, scores: dict, degradation: dict | None) -> dict:
+    r = {"method": name, "uses_gradient": res.uses_gradient, "train": res.train,
+         "validation": res.validation, "evaluations": res.evaluations,
+         "queries": res.queries, "gradient_evaluations": res.gradient_evaluations,
+         "compile_seconds": res.compile_seconds, "search_seconds":
+         res.eval_seconds + res.method_seconds, "validation_seconds": res.validation_seconds,
+         "wall_seconds": res.wall_seconds, "stop": res.stop, "skipped": res.skipped}
+    for which in ("test", "stress"):
+        r[f"{which}_objective"] = scores[which]["objective"]
+        r[f"{which}_diverged"] = scores[which]["diverged"]
+        r[f"{which}_metrics"] = scores[which]
+    r["evaluations_per_second"] = (res.evaluations / r["search_seconds"]
+                                   if r["search_seconds"] > 0 else None)
+    if degradation is not None:
+        r["perturbation"] = degradation
+    return r
+
+
+def run_methods(job, methods, theta0, *, budget: float, seed: int, out: Path | None,
+                resume: bool, progress: bool, robustness: bool = True) -> tuple[dict, dict]:
+    """Run each method for ``budget`` search seconds from ``theta0``; score on every split.
+
+    Returns ``({name: row}, {name: RunResult})``.
+    """
+    ev, pb, splits = job["evaluator"], job["problem"], job["splits"]
+    rows, results = {}, {}
+    for name in methods:
+        if progress:
+            print(f"{name}: {budget:.0f} s of search from the shared start")
+        settings = dict(job["cfg"].get("methods", {}).get(name, {}))
+        res = run_method(METHODS[name](**settings), ev, theta0, budget_seconds=budget, seed=seed,
+                         out=out, resume=resume, progress=progress, label=name)
+        results[name] = res
+        scores = _score(pb, ev.gains(res.theta), splits)
+        deg = perturbation_degradation(ev, res.theta, seed=seed) if robustness else None
+        rows[name] = _row(name, res, scores, deg)
+        if res.interrupted:
+            break
+    return rows, results
+
+
+def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, validate=64,
+               test=64, stress=64, method="auto", budget_seconds=DEFAULT_BUDGET, seed=0,
+               out="results/tune", resume=False, plant="arm", stress_factor=STRESS_FACTOR,
+               progress=True, figures=True) -> dict:
+    """Run the whole job: every chosen method from one shared start, the best gains out.
+
+    Stages: (0) the boundary layer ς is widened by forward simulations (the paper's
+    ς = 0.001 loop chatters and its gradient overflows), the start of every method;
+    (1) each method of ``method`` (``"auto"``: :data:`AUTO_METHODS`) searches for
+    ``budget_seconds / len(methods)`` seconds (compilation excluded and reported) through
+    the one batched evaluator, decisions on the validation set only; (2) every method's
+    best gains and the scenario's presets are scored once on the test and stress sets.
+
+    Writes ``tuned_gains.json`` (the lowest validation objective of the run, whichever
+    method found it), ``gains_<method>.json``, ``summary.json`` (``best_method``, every
+    method's train, validation, test and stress figures), ``report.md`` and figures.
+    """
+    t_start = time.time()
+    cpu_start = time.process_time()
+    out = Path(out)
+    methods = resolve_methods(method)
+    if resume and not any(out.glob("checkpoint_*.json")):
+        raise FileNotFoundError(f"--resume: no checkpoint_<method>.json in {out}")
+    if budget_seconds is None or not float(budget_seconds) > 0:
         raise ValueError(f"--budget-seconds must be > 0, got {budget_seconds}")
-    ocfg = ocfg._replace(budget_seconds=min(ocfg.budget_seconds, budget - cont_wall))
+    job = setup(config=config, controller=controller, init=init, train=train,
+                validate=validate, test=test, stress=stress, seed=seed, plant=plant,
+                stress_factor=stress_factor)
+    out.mkdir(parents=True, exist_ok=True)
+    sc, pb, ev, splits = job["scenario"], job["problem"], job["evaluator"], job["splits"]
+    theta0, scores, widen_wall = widen(job, out=out, resume=resume, progress=progress)
+    per = float(budget_seconds) / len(methods)
+    rows, results = run_methods(job, methods, theta0, budget=per, seed=seed, out=out,
+                                resume=resume, progress=progress)
+    for name, res in results.items():
+        save_gains(ev.gains(res.theta), out / f"gains_{name}.json")
+    finite = {k: r for k, r in rows.items() if math.isfinite(r["validation"])}
+    best = min(finite or rows, key=lambda k: (finite or rows)[k]["validation"])
+    best_gains = ev.gains(results[best].theta)
+    save_gains(best_gains, out / "tuned_gains.json")
+    interrupted = any(r.interrupted for r in results.values())
     if progress:
-        print(f"gradient descent (Adam direction, line search) on {train} training "
-              f"realizations, validating on {validate}:")
-    res = tune(pb, raw0, ocfg, out=out, resume=resume, progress=progress)
-    grad_wall = time.time() - t0
-    adam_wall = grad_wall - cont_wall
-    save_gains(res.gains, out / "tuned_gains.json")
-    if res.interrupted:
-        print(f"interrupted: best gains so far written to {out / 'tuned_gains.json'}")
-        return {"interrupted": True}
-    # Fair baseline: the same start as the gradient (the widened gains), its wall time; as
-    # many candidates per batched call as the line search tries.
-    pop = ocfg.line_search or TuneConfig._field_defaults["line_search"]
+        print("scoring the scenario's presets on the test and stress sets ...", flush=True)
+    presets = {}
+    kind = job["par"].kind
+    for name, g in sc.gains.items():
+        presets[f"{name} (preset)"] = _score(pb, g, splits)
+    presets["widened start"] = _score(pb, ev.gains(theta0), splits)
+    if figures and not interrupted:
+        if progress:
+            print("figures ...", flush=True)
+        plot_progress(out / "progress.png", {k: r.history for k, r in results.items()},
+                      title=f"{plant} {kind}: best validation objective vs search time")
+        _before_after_figures(job, best_gains, out)
+    wall = time.time() - t_start
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    summary = {
+        "best_method": best, "best_gains_file": "tuned_gains.json", "methods": rows,
+        "presets": presets, "interrupted": interrupted,
+        "config": {"plant": plant, "controller": controller, "train": train,
+                   "validate": validate, "test": test, "stress": stress, "seed": seed,
+                   "stress_factor": stress_factor, "methods": list(methods),
+                   "budget_seconds_per_method": per,
+                   "train_horizon": pb.train_loop.num_steps * sc.sampling_period,
+                   "validate_horizon": pb.eval_loop.num_steps * sc.sampling_period},
+        "widening": {"wall_seconds": widen_wall,
+                     "scores": [{"varsigma_factor": f, "train_objective": v}
+                                for f, v in scores]},
+        "wall_seconds": wall, "cpu_seconds": time.process_time() - cpu_start,
+        "peak_rss_mb": peak,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
+    write_report(out / "report.md", summary, initial=job["g0"], tuned=best_gains)
     if progress:
-        print(f"fair baseline: random search from the widened gains, {adam_wall:.0f} s "
-              "(the gradient's time):")
-    fair = random_search(pb, raw_wide, adam_wall, population=pop, seed=seed + 2,
-                         progress=progress)
-    save_gains(to_gains(par, fair["raw"]), out / "fair_baseline_gains.json")
-    # Paper-start baseline: the initial gains, the whole gradient stage's time.
-    if progress:
-        print(f"paper-start baseline: random search from the initial gains, {grad_wall:.0f} s "
-              "(widening + gradient):")
-    base = random_search(pb, to_raw(par), grad_wall, population=pop, seed=seed + 1,
-                         progress=progress)
-    save_gains(to_gains(par, base["raw"]), out / "baseline_gains.json")
-    # Validation table.
-    if progress:
-        print(f"validation table on {validate} realizations ...", flush=True)
-    rows = []
-    for name in ("NTSMC1", "NTSMC2", "NTSMC3", "AVNTSMC"):
-        if name in sc.gains:
-            v, _, m = pb.objective(sc.gains[name])
-            rows.append(metric_row(f"{name} (paper)", v, m))
-    v, _, m = pb.objective(to_gains(par, raw_wide))
-    rows.append(metric_row("widened ς only (stage 1, no gradient)", v, m))
-    v, _, m = pb.objective(res.gains)
-    rows.append(metric_row(f"tuned {controller} (widening + gradient)", v, m))
-    rows.append(metric_row("fair baseline: widening + random search", fair["validation"],
-                           fair["validation_metrics"]))
-    rows.append(metric_row("paper-start baseline: random search only", base["validation"],
-                           base["validation_metrics"]))
-    # Figures.
-    if progress:
-        print("figures ...", flush=True)
+        print(f"best validation objective: {best} ({rows[best]['validation']:.4g}); "
+              f"test {rows[best]['test_objective']:.4g} (diverged "
+              f"{rows[best]['test_diverged']}/{test}), stress {rows[best]['stress_objective']:.4g}"
+              f" (diverged {rows[best]['stress_diverged']}/{stress})")
+        print(f"wrote {out}/tuned_gains.json, summary.json, report.md, figures")
+        print(f"total wall time {wall:.0f} s, peak RSS {peak:.0f} MB")
+    return summary
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serializable: {type(o).__name__}")
+
+
+def _before_after_figures(job, tuned, out: Path) -> None:
+    sc, pb, splits = job["scenario"], job["problem"], job["splits"]
+    g0 = job["g0"]
     vh = pb.eval_loop.num_steps * sc.sampling_period
     nloop = study_loop(sc, g0, horizon=vh)
     nom = take(nominal_realizations(sc, 1), 0)
     before = nloop(g0, nom.true_params, nom.model_params, nom.x0, nom.disturbance_params)
-    after = nloop(res.gains, nom.true_params, nom.model_params, nom.x0, nom.disturbance_params)
-    bloop = study_loop(sc, g0, horizon=vh, measurement_noise=unc.has_measurement_noise,
-                       record_every=20)
-    sub = take(va, jnp.arange(min(validate, 32)))
+    after = nloop(tuned, nom.true_params, nom.model_params, nom.x0, nom.disturbance_params)
+    noise = job["uncertainty"].has_measurement_noise
+    bloop = study_loop(sc, g0, horizon=vh, measurement_noise=noise, record_every=20)
+    B = jax.tree_util.tree_leaves(splits.test)[0].shape[0]
+    sub = take(splits.test, jnp.arange(min(B, 32)))
     bands = {}
-    for lab, g in (("paper gains", g0), ("tuned", res.gains)):
+    for lab, g in (("initial gains", g0), ("tuned", tuned)):
         trj = trajectories(bloop, g, sub)
         bands[lab] = (jax.device_get(trj.t[0]), jax.device_get(trj.e))
-    hist = dict(res.history)
-    hist["continuation"] = [{"varsigma_factor": f, "train_objective": s} for f, s in scores]
-    hist["baseline"] = base["history"]
-    hist["fair_baseline"] = fair["history"]
-    hist["widening_wall"] = cont_wall
-    (out / "history.json").write_text(json.dumps(hist, indent=1))
-    write_figures(out, hist, nominal_before=before, nominal_after=after, bands=bands,
-                  scenario=sc)
-    wall = time.time() - t_start
-    cpu = time.process_time() - cpu_start
-    vl = res.history.get("val_loss") or [math.nan]
-    comparison = {"gradient_wall": grad_wall, "gradient_validation": res.best_validation,
-                  "widening_wall": cont_wall, "adam_wall": adam_wall,
-                  "adam_iterations": len(res.history["iteration"]),
-                  "widened_validation": vl[0],
-                  "fair_baseline_wall": fair["wall"],
-                  "fair_baseline_validation": fair["validation"],
-                  "fair_baseline_evaluations": fair["evaluations"],
-                  "adam_beats_fair_baseline": bool(res.best_validation < fair["validation"]),
-                  "baseline_wall": base["wall"], "baseline_validation": base["validation"],
-                  "baseline_evaluations": base["evaluations"],
-                  "gradient_stop": res.history.get("stop", "")}
-    best = min((res.best_validation, "the gradient tuner", "tuned_gains.json"),
-               (fair["validation"], "the fair baseline", "fair_baseline_gains.json"),
-               (base["validation"], "the paper-start baseline", "baseline_gains.json"),
-               key=lambda t: t[0] if math.isfinite(t[0]) else math.inf)
-    comparison.update(best_method=best[1], best_gains_file=best[2])
-    conf = {"plant": plant, "train": train, "validate": validate, "seed": seed,
-            "train_horizon": pb.train_loop.num_steps * sc.sampling_period,
-            "validate_horizon": pb.eval_loop.num_steps * sc.sampling_period}
-    write_report(out / "report.md", initial=g0, tuned=res.gains, rows=rows,
-                 comparison=comparison, config=conf, wall=wall)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    summary = {"rows": rows, "comparison": comparison, "wall_seconds": wall, "cpu_seconds": cpu,
-               "peak_rss_mb": peak, "skipped": res.skipped, "compiles": res.compiles}
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    if progress:
-        print(f"validation objective on {validate} realizations "
-              "(lower is better; diverged runs counted):")
-        for r in rows:
-            print(f"  {r['name']:<45s} {r['objective']:9.4g}  diverged {r['diverged']}")
-        print("\n".join(comparison_lines(comparison)))
-        print(f"wrote {out}/tuned_gains.json, history.json, report.md, figures")
-        print(f"total wall time {wall:.0f} s (CPU {cpu:.0f} s), peak RSS {peak:.0f} MB")
-    return summary
+    write_figures(out, nominal_before=before, nominal_after=after, bands=bands, scenario=sc)

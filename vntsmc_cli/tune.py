@@ -1,4 +1,4 @@
-"""``vntsmc tune``: autodiff gain tuning over uncertainty realizations (logic in ``tuning``)."""
+"""``vntsmc tune``: tune gains over uncertainty realizations (logic in ``tuning``)."""
 
 from __future__ import annotations
 
@@ -8,30 +8,37 @@ import argparse
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="tuning config (JSON or TOML)")
     p.add_argument("--controller", choices=("avntsmc", "ntsmc"), default="avntsmc")
-    p.add_argument("--init", default="paper", help="'paper' or a gains JSON file")
+    p.add_argument("--init", default="paper",
+                   help="'paper' (the scenario's default preset of that controller) or a "
+                        "gains JSON file")
+    p.add_argument("--method", default="auto",
+                   help="auto (default: the methods the comparison found best, see the "
+                        "README), or one or more of random, cmaes, sep-cmaes, gradient, "
+                        "smoothed, alpha, hybrid (comma-separated)")
     p.add_argument("--train", type=int, default=16, help="training realizations")
     p.add_argument("--validate", type=int, default=64, help="validation realizations")
-    p.add_argument("--steps", type=int, default=40, help="gradient iterations (at most)")
-    p.add_argument("--budget-seconds", type=float, default=200.0,
-                   help="tuning budget [s]: a third for the gradient stage (ς widening + "
-                        "gradient descent), then random search from the widened gains for the "
-                        "gradient's time (fair baseline) and from the initial gains for the "
-                        "whole stage's time (paper-start baseline); default 200; validation "
-                        "and figures add ~30-60 s")
+    p.add_argument("--test", type=int, default=64, help="test realizations (reported only)")
+    p.add_argument("--stress", type=int, default=64,
+                   help="stress realizations: every spread inflated by --stress-factor")
+    p.add_argument("--stress-factor", type=float, default=1.5)
+    p.add_argument("--budget-seconds", type=float, default=90.0,
+                   help="search seconds, shared equally by the methods (compilation, the "
+                        "ς widening, test scoring and figures come on top); default 90")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="results/tune")
-    p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.json")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from DIR/checkpoint_<method>.json")
     p.add_argument("--plant", default="arm",
                    help="registered scenario (default: arm); horizons and settle time follow "
-                        "it (arm: 2 s train, 4 s validation, 0.5 s settle; others: half the "
-                        "scenario horizon, settle a tenth of it)")
+                        "it (arm: 2 s train, 4 s validation, 0.5 s settle)")
 
 
 def run(args) -> int:
     from tuning.run import run_tuning
 
     s = run_tuning(config=args.config, controller=args.controller, init=args.init,
-                   train=args.train, validate=args.validate, steps=args.steps,
+                   train=args.train, validate=args.validate, test=args.test,
+                   stress=args.stress, stress_factor=args.stress_factor, method=args.method,
                    budget_seconds=args.budget_seconds, seed=args.seed, out=args.out,
                    resume=args.resume, plant=args.plant)
     return 130 if s.get("interrupted") else 0

@@ -1,0 +1,176 @@
+"""``vntsmc tune-compare``: every method for the same search time over several seeds.
+
+For each seed the splits (training, validation, test, stress), the problem and the
+widened start are built once, and every method runs from that start for
+``budget_seconds`` of search (compilation excluded and reported) through the same
+batched evaluator; the test and stress sets are scored once per method at the end.
+
+``compare.json`` keys::
+
+    config: {plant, controller, methods, seeds, budget_seconds, train, validate, test,
+             stress, stress_factor}
+    methods.<name>: {uses_gradient, median_test_objective, test_quartiles [q25, q75],
+                     median_stress_objective, test_diverged_total, stress_diverged_total,
+                     median_evaluations_per_second, median_compile_seconds,
+                     runs: [{seed, train, validation, test_objective, test_diverged,
+                             stress_objective, stress_diverged, evaluations, queries,
+                             compile_seconds, search_seconds, wall_seconds, stop,
+                             perturbation}]}
+    diagnostics: {seed, at_start: {...}, at_gradient_end: {...}} (estimator cosines)
+    wall_seconds
+
+``compare.md`` tabulates the same, ``compare.png`` draws the best validation objective
+against search time (median and band over seeds, one line per method).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .estimators import cosine, first_order_mean, zeroth_order
+from .methods import METHODS
+from .report import plot_progress
+from .run import run_methods, setup, widen
+
+__all__ = ["DEFAULT_COMPARE_BUDGET", "DEFAULT_COMPARE_METHODS", "gradient_diagnostics",
+           "run_compare"]
+
+#: Search seconds per method and seed of the default comparison (5 seeds x 7 methods
+#: fit in about 20 minutes on 2 CPU cores with compilation and scoring).
+DEFAULT_COMPARE_BUDGET = 20.0
+DEFAULT_COMPARE_METHODS = ("random", "cmaes", "gradient", "smoothed", "alpha", "hybrid")
+
+
+def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8, seed: int = 0):
+    """Cosines between the gradient estimators at ``theta`` (one batched call of 2·pairs+1).
+
+    ``pathwise_vs_zeroth``: the single-point pathwise gradient against the zeroth-order
+    (Gaussian-smoothing) estimate; ``first_order_vs_zeroth``: the first-order gradient
+    averaged over the same perturbed points against it.  If the averaged first-order
+    gradient also disagrees, cliffs bias it; if it agrees, the single point only sees the
+    wrong scale.
+    """
+    rng = np.random.default_rng(seed)
+    eps = rng.standard_normal((pairs, ev.dim))
+    theta = np.asarray(theta, float)
+    pts = np.vstack([theta[None], theta + sigma * eps, theta - sigma * eps])
+    f, g = ev.value_and_grad(pts)
+    fp, fm = f[1:pairs + 1], f[pairs + 1:]
+    zo = zeroth_order(fp, fm, eps, sigma)
+    fo = first_order_mean(g[1:])
+    zo_g = zo[0] if isinstance(zo, tuple) else zo
+    fo_g = fo[0] if isinstance(fo, tuple) else fo
+    return {"sigma": sigma, "pairs": pairs,
+            "pathwise_vs_zeroth": float(cosine(g[0], zo_g)),
+            "first_order_vs_zeroth": float(cosine(fo_g, zo_g)),
+            "pathwise_vs_first_order": float(cosine(g[0], fo_g))}
+
+
+def _summarize(runs: list[dict], uses_gradient: bool) -> dict:
+    def med(k):
+        v = [r[k] for r in runs if r.get(k) is not None and math.isfinite(r[k])]
+        return float(np.median(v)) if v else None
+
+    tests = [r["test_objective"] for r in runs]
+    return {"uses_gradient": uses_gradient, "median_test_objective": med("test_objective"),
+            "test_quartiles": [float(np.percentile(tests, 25)), float(np.percentile(tests, 75))],
+            "median_stress_objective": med("stress_objective"),
+            "median_validation_objective": med("validation"),
+            "test_diverged_total": int(sum(r["test_diverged"] for r in runs)),
+            "stress_diverged_total": int(sum(r["stress_diverged"] for r in runs)),
+            "median_evaluations_per_second": med("evaluations_per_second"),
+            "median_compile_seconds": med("compile_seconds"), "runs": runs}
+
+
+def run_compare(*, plant="arm", controller="avntsmc", methods=DEFAULT_COMPARE_METHODS,
+                seeds: int = 5, budget_seconds: float = DEFAULT_COMPARE_BUDGET, train=16,
+                validate=64, test=64, stress=64, stress_factor=1.5, config=None,
+                out="results/tune-compare", diagnostics: bool = True,
+                progress: bool = True) -> dict:
+    """Run the comparison (module docs) and write ``compare.json``, ``compare.md``, ``.png``."""
+    t0 = time.time()
+    methods = tuple(methods)
+    bad = [m for m in methods if m not in METHODS]
+    if bad:
+        raise ValueError(f"unknown method(s) {bad}; choose from {', '.join(METHODS)}")
+    if seeds < 1 or not budget_seconds > 0:
+        raise ValueError("--seeds must be >= 1 and --budget-seconds > 0")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    per_method: dict = {m: [] for m in methods}
+    histories: dict = {m: [] for m in methods}
+    diag = {}
+    for seed in range(seeds):
+        if progress:
+            print(f"== seed {seed} ==", flush=True)
+        job = setup(config=config, controller=controller, train=train, validate=validate,
+                    test=test, stress=stress, seed=seed, plant=plant,
+                    stress_factor=stress_factor)
+        (out / f"seed{seed}").mkdir(exist_ok=True)
+        theta0, _, _ = widen(job, out=out / f"seed{seed}", resume=False, progress=progress)
+        rows, results = run_methods(job, methods, theta0, budget=budget_seconds, seed=seed,
+                                    out=None, resume=False, progress=progress)
+        for m, r in rows.items():
+            r = {k: v for k, v in r.items() if not k.endswith("_metrics")}
+            per_method[m].append({"seed": seed, **r})
+            histories[m].append(results[m].history)
+        if diagnostics and seed == 0:
+            ev = job["evaluator"]
+            diag = {"seed": 0, "at_start": gradient_diagnostics(ev, theta0)}
+            if "gradient" in results:
+                diag["at_gradient_end"] = gradient_diagnostics(ev, results["gradient"].theta)
+    summary = {
+        "config": {"plant": plant, "controller": controller, "methods": list(methods),
+                   "seeds": seeds, "budget_seconds": budget_seconds, "train": train,
+                   "validate": validate, "test": test, "stress": stress,
+                   "stress_factor": stress_factor},
+        "methods": {m: _summarize(per_method[m], METHODS[m]().uses_gradient) for m in methods},
+        "diagnostics": diag, "wall_seconds": time.time() - t0,
+    }
+    (out / "compare.json").write_text(json.dumps(summary, indent=1))
+    plot_progress(out / "compare.png", histories,
+                  title=f"{plant} {controller}: best validation objective, median and range "
+                        f"over {seeds} seeds")
+    (out / "compare.md").write_text(_markdown(summary))
+    if progress:
+        print(_markdown(summary))
+        print(f"wrote {out}/compare.json, compare.md, compare.png "
+              f"({summary['wall_seconds']:.0f} s)")
+    return summary
+
+
+def _markdown(s: dict) -> str:
+    c = s["config"]
+    L = [f"# Tuning methods compared: {c['plant']}, {c['controller']}", "",
+         f"{c['seeds']} seeds, {c['budget_seconds']:g} s of search per method and seed from the "
+         f"same widened start (compilation excluded); {c['train']} training, {c['validate']} "
+         f"validation, {c['test']} test, {c['stress']} stress realizations (spreads x"
+         f"{c['stress_factor']:g}). Test objective: lower is better.", "",
+         "| method | gradient | median test | test q25-q75 | median stress | test diverged | "
+         "stress diverged | evaluations/s | compile [s] |", "|---|---|---|---|---|---|---|---|---|"]
+    for m, r in s["methods"].items():
+        q = r["test_quartiles"]
+        eps = r["median_evaluations_per_second"]
+        L.append(f"| {m} | {'yes' if r['uses_gradient'] else 'no'} | "
+                 f"{r['median_test_objective']:.4g} | {q[0]:.4g}-{q[1]:.4g} | "
+                 f"{r['median_stress_objective']:.4g} | {r['test_diverged_total']} | "
+                 f"{r['stress_diverged_total']} | {'-' if eps is None else f'{eps:.1f}'} | "
+                 f"{r['median_compile_seconds']:.1f} |")
+    L += ["", "Per seed (test objective):", "", "| method | " + " | ".join(
+        f"seed {i}" for i in range(c["seeds"])) + " |", "|---|" + "---|" * c["seeds"]]
+    for m, r in s["methods"].items():
+        L.append(f"| {m} | " + " | ".join(f"{x['test_objective']:.4g}" for x in r["runs"]) + " |")
+    d = s.get("diagnostics") or {}
+    for where in ("at_start", "at_gradient_end"):
+        if where in d:
+            x = d[where]
+            L.append(f"\nGradient cosines {where.replace('_', ' ')} (σ = {x['sigma']}, "
+                     f"{x['pairs']} antithetic pairs): pathwise vs zeroth-order "
+                     f"{x['pathwise_vs_zeroth']:.3f}, averaged first-order vs zeroth-order "
+                     f"{x['first_order_vs_zeroth']:.3f}.")
+    return "\n".join(L) + "\n"

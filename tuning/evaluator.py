@@ -1,0 +1,109 @@
+"""The shared batched evaluator: a :class:`~tuning.problem.TuningProblem` seen as flat vectors.
+
+Every tuning method (:mod:`tuning.methods`) is scored through one
+:class:`ProblemEvaluator`: ``losses`` simulates ``K`` candidate gain vectors on the whole
+training batch in one vectorized call (``K × B`` rollouts), ``value_and_grad`` returns the
+training objective and its exact pathwise gradient at ``K`` points in one call.  Each
+``(K, grad)`` shape is compiled once, ahead of time, by :meth:`ProblemEvaluator.compile`
+(the driver times it and reports it apart from the budget); JAX's persistent compilation
+cache makes a second run in the same configuration load it instead.
+
+θ is the problem's unconstrained parameter dict (log-gains) flattened in a fixed order
+(:func:`jax.flatten_util.ravel_pytree`); :meth:`ProblemEvaluator.raw` maps back.
+"""
+
+from __future__ import annotations
+
+import time
+
+import jax
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from .parameterization import to_gains, to_raw
+from .problem import TuningProblem
+
+__all__ = ["ProblemEvaluator"]
+
+
+class ProblemEvaluator:
+    """Flat-vector evaluator over a tuning problem (the :class:`~tuning.methods.Evaluator`).
+
+    Args:
+        problem: the :class:`~tuning.problem.TuningProblem` (training and validation sets,
+            objective, loops).
+
+    >>> # ev = ProblemEvaluator(problem); ev.losses(np.stack([ev.theta0, ev.theta0]))
+    """
+
+    def __init__(self, problem: TuningProblem):
+        self.problem = problem
+        flat, self._unravel = ravel_pytree(to_raw(problem.par))
+        self.theta0 = np.asarray(flat, dtype=np.float64)
+        self.dim = int(self.theta0.size)
+        self._dtype = flat.dtype
+        pb = problem
+
+        def many(points, train):
+            return pb._train_losses(jax.vmap(self._unravel)(points), train)
+
+        def many_grad(points, train):
+            def one(p):
+                sv = pb._value_and_grad(self._unravel(p), train)
+                return sv.loss, ravel_pytree(sv.grad)[0]
+
+            return jax.vmap(one)(points)
+
+        self._fns = {False: jax.jit(many), True: jax.jit(many_grad)}
+        self._compiled: dict = {}
+        self.calls = {"losses": 0, "value_and_grad": 0}
+
+    # -- parameter vectors --------------------------------------------------------------------
+    def raw(self, theta) -> dict:
+        """The problem's parameter dict of a flat ``theta`` (d,)."""
+        return self._unravel(jax.numpy.asarray(theta, self._dtype))
+
+    def gains(self, theta):
+        """The gains pytree of ``theta``."""
+        return to_gains(self.problem.par, self.raw(theta))
+
+    def flatten(self, raw: dict) -> np.ndarray:
+        """A flat ``theta`` of the problem's parameter dict."""
+        return np.asarray(ravel_pytree(raw)[0], dtype=np.float64)
+
+    # -- the protocol -------------------------------------------------------------------------
+    def compile(self, k: int, grad: bool) -> float:
+        """Compile the ``k``-candidate call (with gradients if ``grad``); seconds taken."""
+        key = (int(k), bool(grad))
+        if key in self._compiled:
+            return 0.0
+        t = time.perf_counter()
+        pts = jax.ShapeDtypeStruct((int(k), self.dim), self._dtype)
+        self._compiled[key] = self._fns[bool(grad)].lower(pts, self.problem.train).compile()
+        return time.perf_counter() - t
+
+    def _call(self, points, grad: bool):
+        points = np.asarray(points, dtype=np.float64).reshape(-1, self.dim)
+        key = (points.shape[0], bool(grad))
+        if key not in self._compiled:
+            self.compile(*key)
+        return self._compiled[key](jax.numpy.asarray(points, self._dtype), self.problem.train)
+
+    def losses(self, points) -> np.ndarray:
+        """``(K, d) -> (K,)`` training objective of each candidate (one batched call)."""
+        self.calls["losses"] += 1
+        return np.asarray(self._call(points, False), dtype=np.float64)
+
+    def value_and_grad(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """``(K, d) -> ((K,), (K, d))``: training objective and its pathwise gradient."""
+        self.calls["value_and_grad"] += 1
+        f, g = self._call(points, True)
+        return np.asarray(f, dtype=np.float64), np.asarray(g, dtype=np.float64)
+
+    def validate(self, point) -> float:
+        """Validation objective of one point (selection and early stopping only)."""
+        return float(self.problem.raw_objective(self.raw(point))[0])
+
+    def evaluate(self, point, batch, which: str = "validate"):
+        """``(objective, terms, metrics)`` of ``point`` on any batch (reporting)."""
+        return self.problem.objective(self.gains(point), batch, which)

@@ -1,0 +1,35 @@
+"""``vntsmc tune-compare``: tuning methods at equal search time over several seeds."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--plant", default="arm")
+    p.add_argument("--controller", choices=("avntsmc", "ntsmc"), default="avntsmc")
+    p.add_argument("--methods", default=None,
+                   help="comma-separated (default: random,cmaes,gradient,smoothed,alpha,hybrid)")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--budget-seconds", type=float, default=20.0,
+                   help="search seconds per method and seed (compilation excluded); default 20")
+    p.add_argument("--train", type=int, default=16)
+    p.add_argument("--validate", type=int, default=64)
+    p.add_argument("--test", type=int, default=64)
+    p.add_argument("--stress", type=int, default=64)
+    p.add_argument("--config", default=None, help="tuning config (JSON or TOML)")
+    p.add_argument("--no-diagnostics", action="store_true",
+                   help="skip the gradient-estimator cosines (one extra compile)")
+    p.add_argument("--out", default="results/tune-compare")
+
+
+def run(args) -> int:
+    from tuning.compare import DEFAULT_COMPARE_METHODS, run_compare
+
+    methods = (tuple(m.strip() for m in args.methods.split(",") if m.strip())
+               if args.methods else DEFAULT_COMPARE_METHODS)
+    run_compare(plant=args.plant, controller=args.controller, methods=methods,
+                seeds=args.seeds, budget_seconds=args.budget_seconds, train=args.train,
+                validate=args.validate, test=args.test, stress=args.stress,
+                config=args.config, diagnostics=not args.no_diagnostics, out=args.out)
+    return 0
