@@ -191,7 +191,13 @@ class ClosedLoop:
         self.substeps = substeps
         # Validate integrator arguments now, not at first call.
         make_integrator(lambda x, t: x, 1.0, integrator, substeps)
-        self._jitted = jax.jit(self.rollout)
+        self._traces = 0
+
+        def traced(*args):  # runs once per trace, i.e. per compiled specialization
+            self._traces += 1
+            return self.rollout(*args)
+
+        self._jitted = jax.jit(traced)
 
     # -- the pipeline -------------------------------------------------------------------------
     def saturate(self, u: Array) -> Array:
@@ -297,8 +303,13 @@ class ClosedLoop:
 
     @property
     def compiled_count(self) -> int:
-        """Number of compiled specializations of this loop (for no-recompile checks)."""
-        return self._jitted._cache_size()
+        """Number of compiled specializations of this loop (for no-recompile checks).
+
+        Counted by tracing: the jitted rollout's Python body runs once for each new
+        specialization (argument shapes, dtypes, static structure), then it is compiled;
+        calls that reuse a specialization do not trace.
+        """
+        return self._traces
 
 
 class DriveResult(NamedTuple):
