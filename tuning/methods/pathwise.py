@@ -9,8 +9,11 @@ Per iteration (the rules of :func:`tuning.optimize.tune`'s line search):
    follows it (the accepted length, doubled if it was the longest);
 4. if none lowers it, θ stays, the Adam moments are reset and the cached gradient is
    reused (the next direction is the per-coordinate-normalized gradient, no new gradient
-   query), and the radius becomes half the shortest trial; the method is done when the
-   radius falls below ``min_radius``.
+   query), and the radius becomes half the shortest trial;
+5. the method is done when the radius falls below ``min_radius``: after a failed search
+   as in :func:`~tuning.optimize.tune`, and also after an accepted step shorter than
+   ``min_radius`` (``tune`` continued those until its step count; here the iterate moves
+   below the resolution that matters, and the driver has no step count).
 
 A gradient query whose loss or gradient is not finite is retried ``retries`` times (a
 deterministic evaluator answers the same again: the method is then done).  The step
@@ -155,10 +158,10 @@ def pathwise(line_search: int = 6, radius: float = 0.3, min_radius: float = 1e-3
                 return PathwiseState(s, g, 0, True)
             return PathwiseState(nxt, g, 0, False)
         s, accepted = conclude(s, query.points, result.losses)
+        if s.radius < min_radius:
+            return PathwiseState(s, None if accepted else state.grad, 0, True)
         if accepted:
             return PathwiseState(s, None, 0, False)
-        if s.radius < min_radius:
-            return PathwiseState(s, state.grad, 0, True)
         nxt = propose(s, state.grad, clip)  # the cached gradient, fresh moments
         return PathwiseState(s if nxt is None else nxt, state.grad, 0, nxt is None)
 

@@ -8,18 +8,19 @@ Per iteration:
 2. a gradient estimate of the smoothed loss from the pairs:
    ``smoothed``: :func:`~tuning.estimators.first_order_mean` of the ``2M`` pathwise
    gradients (non-finite and exploding rows dropped); ``alpha``:
-   :func:`~tuning.estimators.alpha_blend` of that first-order and the zeroth-order
-   estimate;
+   :func:`~tuning.estimators.alpha_blend` of the pair-averaged pathwise gradients (raw:
+   exploding ones drive α to 0) and the zeroth-order estimate;
 3. the pathwise method's Adam direction and batched line search on the *training* loss
    (:mod:`tuning.methods.pathwise`), so a step is only taken where the real loss falls.
 
 **σ annealing on line-search failure**: when no trial lowers the loss, σ ← max(σ_min,
 ``anneal`` · σ) and a fresh sample is drawn at the same θ, with the same trial radius while
 σ was still shrinking (a new, more local estimate deserves the same trial range) and half
-the shortest trial once σ = σ_min (the pathwise rule); the method is done when the radius
-falls below ``min_radius``.  Failure, not the iteration count, drives it because the run
-length is the driver's wall-clock budget, unknown to the method, and because a failure is
-exactly the sign that the smoothed direction no longer describes the loss at this scale.
+the shortest trial once σ = σ_min (the pathwise rule).  The method is done when the radius
+falls below ``min_radius`` (after a failure at σ_min, or an accepted step that short).
+Failure, not the iteration count, drives the annealing because the run length is the
+driver's wall-clock budget, unknown to the method, and because a failure is exactly the
+sign that the smoothed direction no longer describes the loss at this scale.
 """
 
 from __future__ import annotations
@@ -113,12 +114,11 @@ def _smoothing_method(name: str, estimate: Callable, pairs: int, sigma: float,
             return state._replace(step=nxt, eps=None, best=best, failures=0, info=info)
         s, accepted = conclude(s, query.points, result.losses)
         sig = state.sigma
-        if not accepted:
-            if sig > sigma_min:  # a more local estimate, same trial range
-                sig = max(sigma_min, anneal * sig)
-                s = s._replace(radius=state.step.radius)
-            elif s.radius < min_radius:
-                return state._replace(step=s, best=best, finished=True)
+        if not accepted and sig > sigma_min:  # a more local estimate, same trial range
+            sig = max(sigma_min, anneal * sig)
+            s = s._replace(radius=state.step.radius)
+        elif s.radius < min_radius:
+            return state._replace(step=s, best=best, finished=True)
         return state._replace(step=s, sigma=sig, best=best)
 
     def incumbent(state):
