@@ -1,0 +1,351 @@
+"""One driver for every tuning method: budget, compilation, validation, checkpoints.
+
+:func:`run_method` runs a :class:`~tuning.methods.Method` against an
+:class:`~tuning.methods.Evaluator` and owns, the same way for every method:
+
+* **budget**: ``budget_seconds`` of search time: the evaluator's ``losses`` /
+  ``value_and_grad`` calls (``eval_seconds``) plus the method's own ``ask``/``tell``
+  (``method_seconds``, e.g. CMA-ES's linear algebra).  Compilation does not count: before
+  the first query of each new ``(K, grad)`` shape the driver calls ``evaluator.compile(K,
+  grad)`` and adds what it returns to ``compile_seconds``.  Validation does not count
+  either (``validation_seconds``): it costs the same per validation whichever method runs,
+  and ``validate_every`` bounds how often it happens, so counting it would only penalize
+  methods whose incumbent improves often.  The query that crosses the budget completes.
+* **best-by-validation**: the method's incumbent is validated when it has changed and at
+  least ``validate_every`` queries have passed since the last validation (queries, not
+  seconds, so that a run is reproducible and can be resumed exactly), and once at the end;
+  the best validated θ is the result.  After ``patience`` validations in a row without
+  improvement the run stops early.
+* **stopping**: budget, ``max_queries``, the method's ``done``, patience, or Ctrl-C
+  (``KeyboardInterrupt`` from the evaluator or the callback: the checkpoint is written and
+  the best so far returned with ``interrupted=True``).
+* **non-finite results**: non-finite losses become ``+inf`` (:func:`make_result`); a query
+  with no usable row (no finite loss, or no finite gradient row when it asked for
+  gradients) is counted in ``skipped``; nothing raises.
+* **checkpoints** (JSON, never pickle; strict: non-finite numbers are ``null``), written
+  atomically to ``out/checkpoint_<label>.json`` every ``checkpoint_every`` queries and at
+  the end: the method's name, seed, θ0, the log of every query (points, losses,
+  gradients) and the driver's bookkeeping.  ``resume=True`` re-initializes the method with
+  the same seed, replays the log through ``ask``/``tell`` without evaluating (each asked
+  batch must equal the logged one to 1e-12, else :class:`ReplayError`) and continues, so a
+  resumed run ends exactly where an uninterrupted one would.  The final validation is
+  not part of the checkpoint (it would change a continued run's decisions).
+* **progress**: a ``tqdm.auto`` bar over the budget seconds (or ``max_queries``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from .methods.base import Evaluator, Method, Query, Result, finite_rows, make_result
+
+__all__ = ["ReplayError", "RunResult", "checkpoint_path", "run_method"]
+
+FORMAT = 1
+HISTORY = ("event", "seconds", "wall", "queries", "evaluations", "train", "validation",
+           "best_validation")
+
+
+class ReplayError(RuntimeError):
+    """A checkpoint's log does not replay: different method settings, seed or code."""
+
+
+class RunResult(NamedTuple):
+    """Outcome of :func:`run_method` (seconds are cumulative over resumed runs)."""
+
+    theta: np.ndarray  # (d,) best θ by validation (θ0 if nothing was validated)
+    validation: float  # its validation objective (NaN if nothing was validated)
+    train: float  # its training objective
+    evaluations: int  # candidates scored
+    queries: int  # batched evaluator calls
+    gradient_evaluations: int  # candidates scored with a gradient
+    compile_seconds: float
+    eval_seconds: float  # in the evaluator's losses / value_and_grad
+    method_seconds: float  # in the method's ask / tell (with eval_seconds: the budget clock)
+    validation_seconds: float
+    wall_seconds: float
+    history: dict  # lists (HISTORY keys), one entry per incumbent improvement or validation
+    stop: str  # budget, max_queries, done, patience or interrupted
+    interrupted: bool
+    skipped: int  # queries with no usable result
+    method: str
+    uses_gradient: bool
+
+
+def checkpoint_path(out: str | Path, label: str) -> Path:
+    """``out/checkpoint_<label>.json`` (characters outside ``[A-Za-z0-9._-]`` become ``_``)."""
+    return Path(out) / f"checkpoint_{re.sub(r'[^A-Za-z0-9._-]', '_', label)}.json"
+
+
+def _json(x):
+    """Strict-JSON form: arrays as lists, non-finite floats as None."""
+    if isinstance(x, np.ndarray):
+        return _json(x.tolist())
+    if isinstance(x, dict):
+        return {k: _json(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_json(v) for v in x]
+    if isinstance(x, float | np.floating):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer | np.bool_):
+        return x.item()
+    return x
+
+
+def _array(x, fill: float = math.nan) -> np.ndarray:
+    a = np.array(x, dtype=float)  # None -> nan
+    a[np.isnan(a)] = fill
+    return a
+
+
+def _num(x) -> float:
+    return math.nan if x is None else float(x)
+
+
+class _Book:
+    """The driver's bookkeeping (everything a checkpoint needs besides the log)."""
+
+    def __init__(self, theta0: np.ndarray):
+        self.queries = self.evaluations = self.gradient_evaluations = self.skipped = 0
+        self.eval_seconds = self.method_seconds = self.compile_seconds = 0.0
+        self.validation_seconds = 0.0
+        self.wall_seconds = 0.0
+        self.best_theta, self.best_val, self.best_train = theta0.copy(), math.nan, math.inf
+        self.validated: np.ndarray | None = None  # the incumbent last validated
+        self.last_val_query = -1
+        self.stale = 0
+        self.last_train = math.inf
+        self.history: dict = {k: [] for k in HISTORY}
+
+    def to_json(self) -> dict:
+        return _json(dict(vars(self)))
+
+    @classmethod
+    def from_json(cls, d: dict, theta0: np.ndarray) -> _Book:
+        b = cls(theta0)
+        for k in ("queries", "evaluations", "gradient_evaluations", "skipped", "last_val_query",
+                  "stale"):
+            setattr(b, k, int(d[k]))
+        for k in ("eval_seconds", "method_seconds", "compile_seconds", "validation_seconds",
+                  "wall_seconds"):
+            setattr(b, k, float(d[k]))
+        b.best_theta = _array(d["best_theta"])
+        b.best_val = _num(d["best_val"])
+        b.best_train, b.last_train = (math.inf if d[k] is None else float(d[k])
+                                      for k in ("best_train", "last_train"))
+        b.validated = None if d["validated"] is None else _array(d["validated"])
+        b.history = {k: (list(v) if k == "event" else [_num(x) for x in v])
+                     for k, v in d["history"].items()}
+        return b
+
+    @property
+    def budget_used(self) -> float:
+        return self.eval_seconds + self.method_seconds
+
+    def event(self, kind: str, train: float, validation: float = math.nan):
+        best = self.best_val
+        for k, v in zip(HISTORY, (kind, self.budget_used, self.wall_seconds, self.queries,
+                                  self.evaluations, train, validation, best), strict=True):
+            self.history[k].append(v)
+
+
+def _entry(query: Query, result: Result) -> dict:
+    return {"points": _json(query.points), "grad": bool(query.grad),
+            "losses": _json(result.losses),
+            "grads": None if result.grads is None else _json(result.grads)}
+
+
+def _replay(method: Method, state, log: list):
+    for i, e in enumerate(log):
+        state, q = method.ask(state)
+        pts = np.asarray(q.points, dtype=float)
+        ref = _array(e["points"])
+        if (bool(q.grad) != e["grad"] or pts.shape != ref.shape
+                or not np.allclose(pts, ref, rtol=0.0, atol=1e-12)):
+            raise ReplayError(
+                f"checkpoint replay diverged at query {i + 1} of {len(log)}: the method asked "
+                f"for {pts.shape[0]} points (grad={bool(q.grad)}), the log has {ref.shape[0]} "
+                f"(grad={e['grad']}) at other points; the checkpoint was written with other "
+                "method settings, seed or code: rerun without resume or delete it")
+        grads = None if e["grads"] is None else _array(e["grads"])
+        state = method.tell(state, q, make_result(_array(e["losses"], math.inf), grads))
+    return state
+
+
+def _save(path: Path, header: dict, log: list, book: _Book) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps({**header, "log": log, "book": book.to_json()}, allow_nan=False))
+    tmp.replace(path)
+
+
+def run_method(method: Method, evaluator: Evaluator, theta0, *, budget_seconds: float,
+               seed: int = 0, max_queries: int | None = None, validate_every: int = 4,
+               patience: int = 5, checkpoint_every: int = 5, out: str | Path | None = None,
+               resume: bool = False, progress: bool = True,
+               callback: Callable[[dict], None] | None = None,
+               label: str | None = None) -> RunResult:
+    """Run ``method`` on ``evaluator`` from ``theta0`` (module docs for the rules).
+
+    Args:
+        method: a :class:`~tuning.methods.Method`.
+        evaluator: an :class:`~tuning.methods.Evaluator` of dimension ``d``.
+        theta0: ``(d,)`` start.
+        budget_seconds: evaluation seconds (``math.inf``: none; then set ``max_queries``).
+        seed: the method's seed.
+        max_queries: stop after this many queries in all (replayed ones included).
+        validate_every: minimum queries between validations (4: about two pathwise
+            iterations, half a CMA-ES generation's worth of points in d = 10).
+        patience: validations in a row without improvement before stopping (0: never).
+        checkpoint_every: queries between checkpoints (with ``out``).
+        out: folder of ``checkpoint_<label>.json`` (None: no checkpoint).
+        resume: continue from the checkpoint if there is one (a missing file starts afresh).
+        progress: show a ``tqdm`` bar.
+        callback: ``callback(info)`` after each query; ``info`` holds ``query``, ``k``,
+            ``grad``, ``train`` (incumbent), ``validation`` (best), ``evaluations``,
+            ``seconds`` and the method's ``diagnostics``.  It may raise KeyboardInterrupt.
+        label: names the checkpoint (default: the method's name).
+
+    Returns:
+        :class:`RunResult`.
+    """
+    theta0 = np.array(theta0, dtype=float).reshape(-1)
+    if theta0.shape != (evaluator.dim,):
+        raise ValueError(f"theta0 has {theta0.size} entries, the evaluator {evaluator.dim}")
+    if max_queries is None and not math.isfinite(budget_seconds):
+        raise ValueError("give a finite budget_seconds or max_queries")
+    label = label or method.name
+    path = None if out is None else checkpoint_path(out, label)
+    header = {"format": FORMAT, "method": method.name, "label": label, "seed": int(seed),
+              "theta0": _json(theta0)}
+    state = method.init(theta0, seed)
+    book, log = _Book(theta0), []
+    if resume and path is not None and path.exists():
+        ck = json.loads(path.read_text())
+        for k in ("method", "seed"):
+            if ck.get(k) != header[k]:
+                raise ValueError(f"{path} was written with {k}={ck.get(k)!r}, this run has "
+                                 f"{header[k]!r}")
+        if not np.array_equal(_array(ck["theta0"]), theta0):
+            raise ValueError(f"{path} was written from another theta0")
+        log = ck["log"]
+        state = _replay(method, state, log)
+        book = _Book.from_json(ck["book"], theta0)
+    wall0, t0 = book.wall_seconds, time.perf_counter()
+    compiled: set[tuple[int, bool]] = set()
+
+    def clock():
+        book.wall_seconds = wall0 + time.perf_counter() - t0
+
+    def validate(theta, train):
+        t = time.perf_counter()
+        v = float(evaluator.validate(theta))
+        book.validation_seconds += time.perf_counter() - t
+        book.validated, book.last_val_query = np.array(theta, dtype=float), book.queries
+        if math.isfinite(v) and not v >= book.best_val:  # best_val NaN before the first
+            book.best_theta, book.best_val, book.best_train = np.array(theta), v, train
+            book.stale = 0
+        else:
+            book.stale += 1
+        clock()
+        book.event("validate", train, v)
+
+    def due(theta, train, final=False):
+        return (math.isfinite(train)
+                and (book.validated is None or not np.array_equal(theta, book.validated))
+                and (final or book.last_val_query < 0
+                     or book.queries - book.last_val_query >= validate_every))
+
+    finite_budget = math.isfinite(budget_seconds)
+    bar = tqdm(total=budget_seconds if finite_budget else max_queries,
+               initial=min(book.budget_used, budget_seconds) if finite_budget else book.queries,
+               unit="s" if finite_budget else "query", desc=label, disable=not progress,
+               dynamic_ncols=True,
+               bar_format=("{desc}: {percentage:3.0f}%|{bar}| {n:.3g}/{total:.3g} s{postfix}"
+                           if finite_budget else None))
+    stop, interrupted = "", False
+    try:
+        while True:
+            if method.done(state):
+                stop = "done"
+            elif max_queries is not None and book.queries >= max_queries:
+                stop = "max_queries"
+            elif book.budget_used >= budget_seconds:
+                stop = "budget"
+            elif patience and book.stale >= patience:
+                stop = "patience"
+            if stop:
+                break
+            t = time.perf_counter()
+            nxt, query = method.ask(state)
+            book.method_seconds += time.perf_counter() - t
+            points = np.array(query.points, dtype=float)
+            k, grad = points.shape[0], bool(query.grad)
+            if points.shape != (k, evaluator.dim) or not np.all(np.isfinite(points)):
+                raise RuntimeError(f"{method.name} asked for invalid points {points.shape}")
+            query = Query(points, grad)
+            if (k, grad) not in compiled:
+                book.compile_seconds += float(evaluator.compile(k, grad))
+                compiled.add((k, grad))
+            t = time.perf_counter()
+            result = (make_result(*evaluator.value_and_grad(points)) if grad
+                      else make_result(evaluator.losses(points)))
+            book.eval_seconds += time.perf_counter() - t
+            if result.losses.shape != (k,) or (grad and result.grads.shape != points.shape):
+                raise RuntimeError(f"the evaluator answered {k} points with shapes "
+                                   f"{result.losses.shape}, "
+                                   f"{None if result.grads is None else result.grads.shape}")
+            t = time.perf_counter()
+            state = method.tell(nxt, query, result)
+            book.method_seconds += time.perf_counter() - t
+            log.append(_entry(query, result))
+            usable = np.isfinite(result.losses) & (finite_rows(result.grads) if grad else True)
+            book.queries += 1
+            book.evaluations += k
+            book.gradient_evaluations += k if grad else 0
+            book.skipped += 0 if usable.any() else 1
+            clock()
+            theta, train = method.incumbent(state)
+            if train < book.last_train:
+                book.last_train = float(train)
+                book.event("improve", float(train))
+            if due(theta, train):
+                validate(theta, float(train))
+            if path is not None and book.queries % checkpoint_every == 0:
+                _save(path, header, log, book)
+            bar.update((min(book.budget_used, budget_seconds) - bar.n) if finite_budget else 1)
+            bar.set_postfix_str(f"train={train:.4g} val={book.best_val:.4g} "
+                                f"evals={book.evaluations}", refresh=False)
+            if callback is not None:
+                diag = method.diagnostics(state) if method.diagnostics is not None else {}
+                callback({"query": book.queries, "k": k, "grad": grad, "train": float(train),
+                          "validation": book.best_val, "evaluations": book.evaluations,
+                          "seconds": book.budget_used, "diagnostics": diag})
+    except KeyboardInterrupt:
+        stop, interrupted = "interrupted", True
+    clock()
+    if path is not None:
+        _save(path, header, log, book)
+    try:  # the end validation (not checkpointed); a second Ctrl-C skips it
+        theta, train = method.incumbent(state)
+        if due(theta, float(train), final=True):
+            validate(theta, float(train))
+    except KeyboardInterrupt:
+        interrupted, stop = True, "interrupted"
+    bar.close()
+    clock()
+    return RunResult(book.best_theta.copy(), book.best_val, book.best_train, book.evaluations,
+                     book.queries, book.gradient_evaluations, book.compile_seconds,
+                     book.eval_seconds, book.method_seconds, book.validation_seconds,
+                     book.wall_seconds,
+                     {k: list(v) for k, v in book.history.items()}, stop, interrupted,
+                     book.skipped, method.name, method.uses_gradient)
