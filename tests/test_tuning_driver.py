@@ -197,6 +197,8 @@ def test_replay_mismatch_raises_a_clear_error(tmp_path):
         run_method(random_search(), Fake(), THETA0, resume=True, seed=1, **kw)
     with pytest.raises(ValueError, match="method"):
         run_method(pathwise(), Fake(), THETA0, resume=True, label="random", **kw)
+    with pytest.raises(ValueError, match="needs the checkpoint folder"):
+        run_method(pathwise(), Fake(), THETA0, budget_seconds=1.0, resume=True)
 
 
 def test_done_progress_and_callback(capsys):

@@ -200,11 +200,12 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *, budget_seconds: 
         method: a :class:`~tuning.methods.Method`.
         evaluator: an :class:`~tuning.methods.Evaluator` of dimension ``d``.
         theta0: ``(d,)`` start.
-        budget_seconds: evaluation seconds (``math.inf``: none; then set ``max_queries``).
+        budget_seconds: search seconds, evaluator + method (``math.inf``: none; then set
+            ``max_queries``).
         seed: the method's seed.
         max_queries: stop after this many queries in all (replayed ones included).
-        validate_every: minimum queries between validations (4: about two pathwise
-            iterations, half a CMA-ES generation's worth of points in d = 10).
+        validate_every: minimum queries between validations (4: two pathwise or smoothed
+            iterations, four CMA-ES generations; a validation costs about one query).
         patience: validations in a row without improvement before stopping (0: never).
         checkpoint_every: queries between checkpoints (with ``out``).
         out: folder of ``checkpoint_<label>.json`` (None: no checkpoint).
@@ -223,6 +224,8 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *, budget_seconds: 
         raise ValueError(f"theta0 has {theta0.size} entries, the evaluator {evaluator.dim}")
     if max_queries is None and not math.isfinite(budget_seconds):
         raise ValueError("give a finite budget_seconds or max_queries")
+    if resume and out is None:
+        raise ValueError("resume=True needs the checkpoint folder out")
     label = label or method.name
     path = None if out is None else checkpoint_path(out, label)
     header = {"format": FORMAT, "method": method.name, "label": label, "seed": int(seed),
