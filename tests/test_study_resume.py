@@ -2,7 +2,8 @@
 
 The study is killed (SIGKILL) as soon as its first chunk file appears; ``--resume`` must
 then give a ``metrics.npz`` identical to an uninterrupted run, also when a 2-process run
-is resumed by one process with two host devices (the same per-device batches).
+(whose process 0 ends with a clear error when its peer is killed) is resumed by one
+process with two host devices (the same per-device batches).
 A mismatching configuration, or a new run over an unfinished one, is refused clearly.
 """
 
@@ -18,8 +19,12 @@ ARGS = ["--controller", "NTSMC2", "--realizations", "48", "--chunk", "2", "--hor
         "--settle-time", "0.5", "--bands", "4", "--seed", "3"]
 
 
-def _kill_after_first_chunk(procs, out, timeout: float = TIMEOUT) -> int:
-    """SIGKILL every process once a chunk file exists; returns the number of chunk files."""
+def _kill_after_first_chunk(procs, out, victims=None, timeout: float = TIMEOUT):
+    """SIGKILL ``victims`` (default all) once a chunk file exists.
+
+    Returns:
+        ``(number of chunk files, [(returncode, output)] of every process)``.
+    """
     deadline = time.monotonic() + timeout
     ckpt = out / "checkpoint"
     while time.monotonic() < deadline:
@@ -27,11 +32,10 @@ def _kill_after_first_chunk(procs, out, timeout: float = TIMEOUT) -> int:
             break
         assert all(p.poll() is None for p in procs), "the study ended before it was killed"
         time.sleep(0.005)
-    for p in procs:
-        p.send_signal(signal.SIGKILL)
-    for p in procs:
-        p.communicate(timeout=60)
-    return len(list(ckpt.glob("c00_chunk*.npz")))
+    for i in range(len(procs)) if victims is None else victims:
+        procs[i].send_signal(signal.SIGKILL)
+    ends = finish(procs, timeout=90)  # survivors must end by themselves, soon
+    return len(list(ckpt.glob("c00_chunk*.npz"))), ends
 
 
 def _assert_identical(a, b):
@@ -46,7 +50,7 @@ def test_killed_study_resumes_to_the_uninterrupted_result(tmp_path):
     assert rc == 0, text[-3000:]
     assert not (ref / "checkpoint").exists()  # removed once the outputs are written
 
-    saved = _kill_after_first_chunk([launch(cli("study", *ARGS, "--out", str(out)))], out)
+    saved, _ = _kill_after_first_chunk([launch(cli("study", *ARGS, "--out", str(out)))], out)
     assert 1 <= saved < 24 and not (out / "metrics.npz").exists()
 
     # a new run over the unfinished one, or a resume with other options, is refused
@@ -72,7 +76,9 @@ def test_killed_two_process_study_resumes_on_one_process(tmp_path):
     procs = [launch(cli("study", *args, "--out", str(out), "--distributed", "--coordinator",
                         coordinator, "--num-processes", "2", "--process-id", str(i),
                         "--join-timeout", "60")) for i in range(2)]
-    saved = _kill_after_first_chunk(procs, out)
+    saved, ends = _kill_after_first_chunk(procs, out, victims=[1])  # process 0 survives it
+    rc, text = ends[0]
+    assert rc == 3 and "[process 0/2]" in text and "peer process failed" in text, text[-2000:]
     assert 1 <= saved < 24 and not (out / "metrics.npz").exists()
     rc, text = finish([launch(cli("study", *args, "--out", str(out), "--resume"), devices=2)])[0]
     assert rc == 0, text[-3000:]
