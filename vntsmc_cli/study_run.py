@@ -56,8 +56,8 @@ def study_config(scenario, controllers: dict, uncertainty, *, num: int, seed: in
     >>> c = study_config(sc, {"NTSMC2": sc.gains["NTSMC2"]}, vj.default_uncertainty(sc),
     ...                  num=8, seed=0, horizon=0.05, config=vj.MetricsConfig(0.01), chunk=4,
     ...                  band_subset=2, band_every=10)
-    >>> c["controllers"]["NTSMC2"]["b1"], c["chunk"]
-    (0.8, 4)
+    >>> sorted(c["controllers"]), c["seed"], c["chunk"]
+    (['NTSMC2'], 0, 4)
     """
     return {"scenario": scenario.name,
             "controllers": {k: vj.gains_to_dict(g) for k, g in controllers.items()},
