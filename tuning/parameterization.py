@@ -10,6 +10,15 @@ natural scale for gains spanning 1e-3 ... 1e2) or ``φ = softplus``.  ``p`` and 
 discrete and never free.  A gain held at exactly 0 cannot be a free positive variable:
 it starts at :data:`ZERO_FLOOR` instead.
 
+**Gain schedules** (``docs/schedules.md``).  With ``schedule=`` the gains are
+:class:`~vntsmc_jax.ScheduledGains` ``g(τ) = g₀ exp(Σ_k w_k φ_k(τ))``: θ holds the free base
+gains ``g₀`` as above and, under the key :data:`SCHEDULE_KEY`, one weight array per
+scheduled gain, ``(K, n)`` (per-DOF gains) or ``(K,)`` (scalar NTSMC bounds).  The weights
+are unconstrained (every schedule is positive by construction) and start at 0, so the
+start is the constant gains exactly.  Knots given as a count ``K`` are spread evenly by
+:func:`schedule_knots`: over ``[0, horizon]`` (the training horizon) for ``"time"``, over
+the normalised error ``τ ∈ [0, 1]`` for ``"error"``.
+
 >>> from vntsmc_jax import paper
 >>> par = parameterize(paper.GAINS["AVNTSMC"])
 >>> par.free
@@ -17,6 +26,10 @@ it starts at :data:`ZERO_FLOOR` instead.
 >>> g = to_gains(par, to_raw(par, paper.GAINS["AVNTSMC"]))
 >>> [round(float(v), 6) for v in g.d1]
 [10.0, 1.8]
+>>> sp = parameterize(paper.GAINS["AVNTSMC"], schedule={"knots": 3, "fields": ["lam"]},
+...                   horizon=1.0)
+>>> sp.schedule.knots, to_raw(sp)[SCHEDULE_KEY]["lam"].shape
+((0.0, 0.5, 1.0), (3, 2))
 """
 
 from __future__ import annotations
@@ -27,15 +40,27 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vntsmc_jax import AVNTSMCGains, GainsError, NTSMCGains
+from vntsmc_jax import (
+    AVNTSMCGains,
+    GainsError,
+    NTSMCGains,
+    Schedule,
+    ScheduledGains,
+    scheduled_gains,
+)
 
 __all__ = [
     "DEFAULT_FREE",
     "MAPS",
     "OPTIONAL_FREE",
     "Parameterization",
+    "SCHEDULE_KEY",
+    "SCHEDULE_OPTIONS",
     "ZERO_FLOOR",
     "parameterize",
+    "raw_from_json",
+    "raw_to_json",
+    "schedule_knots",
     "to_gains",
     "to_raw",
 ]
@@ -54,18 +79,40 @@ DEFAULT_FREE = {
 }
 #: Further gains that may be freed.
 OPTIONAL_FREE = {"avntsmc": ("b1_0", "b2_0", "b3_0"), "ntsmc": ()}
+#: Key of the schedule weights ``{gain: w}`` in θ (never a gain name).
+SCHEDULE_KEY = "schedule"
+#: Keys of the ``schedule=`` option of :func:`parameterize`.
+SCHEDULE_OPTIONS = ("knots", "variable", "fields")
 
 
 class Parameterization(NamedTuple):
-    """A static description: the template gains, which fields are free and their map."""
+    """A static description: the template gains, which fields are free and their map.
 
-    template: Any  # NTSMCGains | AVNTSMCGains, the values of the fixed gains
-    free: tuple  # names of the free fields, in order
+    ``template`` is constant gains, or :class:`~vntsmc_jax.ScheduledGains` (then θ also
+    holds its schedule weights, :data:`SCHEDULE_KEY`); ``free`` names base gains.
+    """
+
+    template: Any  # NTSMCGains | AVNTSMCGains | ScheduledGains (the fixed values, the start)
+    free: tuple  # names of the free fields of the (base) gains, in order
     maps: tuple  # one of MAPS per free field
 
     @property
+    def base(self):
+        """The constant (base) gains of the template."""
+        return self.template.base if self.scheduled else self.template
+
+    @property
+    def schedule(self) -> Schedule | None:
+        """The template's :class:`~vntsmc_jax.Schedule`, or ``None`` for constant gains."""
+        return self.template.schedule if self.scheduled else None
+
+    @property
+    def scheduled(self) -> bool:
+        return isinstance(self.template, ScheduledGains)
+
+    @property
     def kind(self) -> str:
-        return "ntsmc" if isinstance(self.template, NTSMCGains) else "avntsmc"
+        return "ntsmc" if isinstance(self.base, NTSMCGains) else "avntsmc"
 
 
 def _forward(name: str, x: Array) -> Array:
@@ -77,29 +124,85 @@ def _inverse(name: str, y: np.ndarray) -> np.ndarray:
     return np.log(y) if name == "log" else y + np.log(-np.expm1(-y))
 
 
-def parameterize(gains, free: tuple | list | None = None, map: str | dict = "log"):
-    """Describe the free gains of ``gains``.
+def schedule_knots(count: int, variable: str = "time",
+                   horizon: float | None = None) -> tuple[float, ...]:
+    """``count`` knots spread evenly: over ``[0, horizon]`` s (time) or ``τ ∈ [0, 1]`` (error).
+
+    A time schedule is constant after its last knot, so knots past the training horizon
+    would never be trained; the normalised error starts at 1 and converges to 0.
+
+    >>> schedule_knots(3, "time", 2.0)
+    (0.0, 1.0, 2.0)
+    >>> schedule_knots(1, "error")
+    (0.0,)
+    """
+    if isinstance(count, bool) or int(count) != count or count < 1:
+        raise GainsError(f"a schedule needs a whole number of knots >= 1, got {count!r}")
+    if variable == "time":
+        if horizon is None or not float(horizon) > 0:
+            raise GainsError(f"time knots need a horizon > 0 s, got {horizon!r}")
+        end = float(horizon)
+    elif variable == "error":
+        end = 1.0
+    else:
+        raise GainsError(f"schedule variable must be 'time' or 'error', got {variable!r}")
+    return tuple(float(x) for x in np.linspace(0.0, end, int(count)))
+
+
+def _scheduled_template(gains, schedule: dict, horizon: float | None) -> ScheduledGains:
+    if not isinstance(schedule, dict):
+        raise GainsError(f"schedule must be a dict with keys {list(SCHEDULE_OPTIONS)}, got "
+                         f"{type(schedule).__name__}")
+    bad = set(schedule) - set(SCHEDULE_OPTIONS)
+    if bad or "knots" not in schedule:
+        raise GainsError(f"schedule needs 'knots' and takes only {list(SCHEDULE_OPTIONS)}, got "
+                         f"{sorted(schedule)}")
+    base = gains.base if isinstance(gains, ScheduledGains) else gains
+    variable = schedule.get("variable") or "time"
+    knots = schedule["knots"]
+    if np.ndim(knots) == 0:
+        knots = schedule_knots(knots, variable, horizon)
+    fields = schedule.get("fields")  # None: every schedulable gain of the law
+    if fields is not None:
+        fields = (fields,) if isinstance(fields, str) else tuple(fields)
+        if not fields or len(set(fields)) != len(fields):
+            raise GainsError(f"scheduled gains must be a non-empty list without repeats, got "
+                             f"{list(fields)}")
+    return scheduled_gains(base, knots, fields, variable=variable)
+
+
+def parameterize(gains, free: tuple | list | None = None, map: str | dict = "log", *,
+                 schedule: dict | None = None, horizon: float | None = None):
+    """Describe the free gains of ``gains`` (and the weights of a schedule).
 
     Args:
         gains: :class:`~vntsmc_jax.NTSMCGains` or :class:`~vntsmc_jax.AVNTSMCGains`
-            (the initial values and the fixed ones, including ``p``, ``q``).
-        free: names of free fields (default :data:`DEFAULT_FREE` for the kind);
-            ``p`` and ``q`` are never allowed.
+            (the initial values and the fixed ones, including ``p``, ``q``), or
+            :class:`~vntsmc_jax.ScheduledGains` (its schedule is tuned from its weights).
+        free: names of free fields of the (base) gains (default :data:`DEFAULT_FREE` for
+            the kind); ``p`` and ``q`` are never allowed.
         map: ``"log"`` or ``"softplus"`` for all, or a dict ``{name: map}``.
+        schedule: tune a gain schedule: ``{"knots": K or [κ_1, ...], "variable": "time"
+            or "error" (default time), "fields": names (default every schedulable gain
+            of the law)}``; the weights start at 0.
+        horizon: the training horizon [s], the end of ``K`` time knots.
 
     Returns:
         A :class:`Parameterization`.
 
     Raises:
-        GainsError: unknown or discrete field, unknown map.
+        GainsError: unknown or discrete field, unknown map, invalid schedule.
 
     >>> from vntsmc_jax import paper
     >>> parameterize(paper.GAINS["NTSMC1"], free=["lam", "b1"]).free
     ('lam', 'b1')
     """
-    if not isinstance(gains, NTSMCGains | AVNTSMCGains):
-        raise GainsError(f"expected NTSMCGains or AVNTSMCGains, got {type(gains).__name__}")
-    kind = "ntsmc" if isinstance(gains, NTSMCGains) else "avntsmc"
+    if schedule is not None:
+        gains = _scheduled_template(gains, schedule, horizon)
+    base = gains.base if isinstance(gains, ScheduledGains) else gains
+    if not isinstance(base, NTSMCGains | AVNTSMCGains):
+        raise GainsError(f"expected NTSMCGains or AVNTSMCGains, got {type(base).__name__}")
+    kind = "ntsmc" if isinstance(base, NTSMCGains) else "avntsmc"
     free = tuple(DEFAULT_FREE[kind] if free is None else free)
     allowed = DEFAULT_FREE[kind] + OPTIONAL_FREE[kind]
     for k in free:
@@ -118,37 +221,72 @@ def parameterize(gains, free: tuple | list | None = None, map: str | dict = "log
     return Parameterization(gains, free, maps)
 
 
+def _weights_of(par: Parameterization, gains) -> dict:
+    """The schedule weights of ``gains`` for ``par`` (constant gains: all zero)."""
+    if not isinstance(gains, ScheduledGains):
+        return {k: jnp.zeros_like(jnp.asarray(w)) for k, w in par.template.weights.items()}
+    if gains.schedule != par.schedule:
+        raise GainsError(f"gains follow {gains.schedule}, the parameterization {par.schedule}")
+    return {k: jnp.asarray(gains.weights[k], dtype=float) for k in par.schedule.fields}
+
+
 def to_raw(par: Parameterization, gains=None) -> Raw:
-    """The unconstrained ``θ`` of ``gains`` (default: the template) — the inverse map."""
+    """The unconstrained ``θ`` of ``gains`` (default: the template) — the inverse map.
+
+    For a scheduled ``par``, ``gains`` may be constant gains (zero weights: the same
+    controller) or :class:`~vntsmc_jax.ScheduledGains` with ``par``'s schedule.
+    """
     gains = par.template if gains is None else gains
-    return {k: jnp.asarray(_inverse(m, np.asarray(getattr(gains, k), dtype=float)))
-            for k, m in zip(par.free, par.maps, strict=True)}
+    base = gains.base if isinstance(gains, ScheduledGains) else gains
+    raw = {k: jnp.asarray(_inverse(m, np.asarray(getattr(base, k), dtype=float)))
+           for k, m in zip(par.free, par.maps, strict=True)}
+    if par.scheduled:
+        raw[SCHEDULE_KEY] = _weights_of(par, gains)
+    elif isinstance(gains, ScheduledGains):
+        raise GainsError("scheduled gains for a constant-gain parameterization")
+    return raw
 
 
 def to_gains(par: Parameterization, raw: Raw):
     """Gains from ``θ``: free fields through their positive map, the rest from the template.
 
-    Differentiable in ``raw``; every output satisfies SPEC 9 by construction.
+    A scheduled ``par`` gives :class:`~vntsmc_jax.ScheduledGains` with the weights of
+    ``raw[SCHEDULE_KEY]``.  Differentiable in ``raw``; every output satisfies SPEC 9 by
+    construction.
     """
-    return par.template._replace(
+    base = par.base._replace(
         **{k: _forward(m, raw[k]) for k, m in zip(par.free, par.maps, strict=True)}
     )
+    if not par.scheduled:
+        return base
+    w = raw[SCHEDULE_KEY]
+    return ScheduledGains(base, {k: w[k] for k in par.schedule.fields}, par.schedule)
 
 
 def raw_to_json(raw: Raw) -> dict:
-    """``θ`` as plain lists (for checkpoints)."""
-    return {k: np.asarray(v, dtype=float).tolist() for k, v in raw.items()}
+    """``θ`` as plain (nested) lists (for checkpoints)."""
+    return {k: (raw_to_json(v) if isinstance(v, dict) else np.asarray(v, dtype=float).tolist())
+            for k, v in raw.items()}
+
+
+def _checked(a, want: tuple, what: str):
+    a = np.asarray(a, dtype=float)
+    if a.shape != want or not np.all(np.isfinite(a)):
+        raise ValueError(f"checkpoint {what}: shape {a.shape} (want {want}) or non-finite")
+    return jnp.asarray(a)
 
 
 def raw_from_json(par: Parameterization, d: dict) -> Raw:
     """Inverse of :func:`raw_to_json`, checked against ``par``."""
-    if set(d) != set(par.free):
-        raise ValueError(f"checkpoint has free gains {sorted(d)}, expected {sorted(par.free)}")
-    out = {}
-    for k in par.free:
-        a = np.asarray(d[k], dtype=float)
-        want = np.shape(getattr(par.template, k))
-        if a.shape != want or not np.all(np.isfinite(a)):
-            raise ValueError(f"checkpoint gain {k!r}: shape {a.shape} (want {want}) or non-finite")
-        out[k] = jnp.asarray(a)
+    keys = set(par.free) | ({SCHEDULE_KEY} if par.scheduled else set())
+    if set(d) != keys:
+        raise ValueError(f"checkpoint has free gains {sorted(d)}, expected {sorted(keys)}")
+    out = {k: _checked(d[k], np.shape(getattr(par.base, k)), f"gain {k!r}") for k in par.free}
+    if par.scheduled:
+        w, fields = d[SCHEDULE_KEY], par.schedule.fields
+        if not isinstance(w, dict) or set(w) != set(fields):
+            got = sorted(w) if isinstance(w, dict) else w
+            raise ValueError(f"checkpoint schedule weights {got}, expected {sorted(fields)}")
+        out[SCHEDULE_KEY] = {k: _checked(w[k], np.shape(par.template.weights[k]),
+                                         f"schedule weights {k!r}") for k in fields}
     return out
