@@ -22,25 +22,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "N cores (default: the number of CPU cores; 1 = one device)")
 
 
-def use_host_devices(count: int | None = None) -> None:
+def use_host_devices(count: int | None = None) -> bool:
     """Ask XLA for ``count`` CPU devices (default ``os.cpu_count()``), for this process only.
 
     The benchmark shards its batch over ``jax.devices()``; on a CPU-only host XLA
-    otherwise exposes one device and runs the scan on one core.  The flag only takes
-    effect before JAX creates its CPU backend, and a value already in ``XLA_FLAGS`` wins.
+    otherwise exposes one device and runs the scan on one core.  The flag
+    (``--xla_force_host_platform_device_count`` in ``XLA_FLAGS``) is read when JAX creates
+    its CPU backend, i.e. at the first ``jax.devices()`` or array operation, so this must
+    run before that: importing JAX and setting ``jax.config`` options (as the ``vntsmc``
+    command does first) is fine.  JAX has no public way to ask whether its backends already
+    exist, so :func:`run` checks afterwards that the device count is the one asked for.
+    A value already in ``XLA_FLAGS`` wins.
+
+    Returns:
+        Whether the flag was set here.
     """
     import os
-    import sys
 
     count = (os.cpu_count() or 1) if count is None else count
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_force_host_platform_device_count" in flags:
-        return
-    xb = sys.modules.get("jax._src.xla_bridge")
-    if xb is not None and getattr(xb, "_backends", None):
-        print("note: JAX is already initialized; --host-devices has no effect", file=sys.stderr)
-        return
+        return False
     os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={count}".strip()
+    return True
 
 
 def run(args) -> int:
@@ -51,7 +55,16 @@ def run(args) -> int:
         raise ValueError("--batch sizes must be >= 1")
     if args.host_devices is not None and args.host_devices < 1:
         raise ValueError("--host-devices must be >= 1")
-    use_host_devices(args.host_devices)
+    asked = use_host_devices(args.host_devices)
+
+    import os
+
+    import jax
+
+    want = (os.cpu_count() or 1) if args.host_devices is None else args.host_devices
+    if asked and jax.default_backend() == "cpu" and jax.device_count() != want:
+        print(f"note: JAX was initialized before --host-devices could take effect: "
+              f"{jax.device_count()} device(s), not {want}", file=sys.stderr)
 
     from .benchmark import run_benchmark
 
@@ -70,11 +83,13 @@ def run(args) -> int:
             line = (f"batch {r['batch']:5d}: {r['forward_realization_steps_per_s'] / 1e6:7.3f} M "
                     f"realization-steps/s ({r['speedup_vs_numpy']:,.0f}x NumPy), forward "
                     f"{r['forward_s']:.2f} s on {r['devices']} device(s), compile "
-                    f"{r['compile_s']:.1f} s")
+                    f"{r['compile_s']:.1f} s (warm {r['compile_warm_s']:.1f} s)")
             if "value_and_grad_s" in r:
                 mb = (r["grad_peak_bytes"] or 0) / 2**20
                 line += (f", value_and_grad {r['value_and_grad_s']:.2f} s "
-                         f"({r['grad_over_forward']:.2f}x), grad peak {mb:.0f} MiB")
+                         f"({r['grad_over_forward']:.2f}x), grad peak {mb:.0f} MiB, grad "
+                         f"compile {r['grad_compile_s']:.1f} s (warm "
+                         f"{r['grad_compile_warm_s']:.1f} s)")
             print(line)
     print(f"wrote {out / 'bench.json'}", file=sys.stderr)
     return 0

@@ -1,13 +1,27 @@
 """Throughput benchmark of the batched study (``vntsmc bench``).
 
-For each batch size: compile time (``jit(...).lower(...).compile()``), then the
-forward time of :func:`~vntsmc_jax.batch_metrics` (best of ``repeats``, after
-compilation), realization-steps per second, the same study by a plain NumPy loop (one
-realization at a time, :func:`numpy_rollout`) and the ratio, and ``value_and_grad`` of a
-batched loss (mean settled RMS error) w.r.t. the gains: its time, its ratio to the
-forward time and its peak memory (XLA's buffer assignment: arguments + outputs +
-temporaries; the two-level checkpoint of :mod:`vntsmc_jax._batch` keeps it
-``O(B·(N/m + m))`` carries).
+For each batch size:
+
+* **compile times**, cold and warm, of the forward (``compile_s``, ``compile_warm_s``) and
+  of ``value_and_grad`` (``grad_compile_s``, ``grad_compile_warm_s``), each as
+  ``jit(...).lower(...).compile()``.  *Cold*: JAX's persistent compilation cache points at
+  a fresh, empty temporary directory, so tracing, lowering and the XLA compilation are all
+  timed.  *Warm*: the same program again after :func:`jax.clear_caches`, so it is traced
+  and lowered again and its executable is loaded from that persistent cache (what a second
+  ``vntsmc study`` or ``vntsmc tune`` in the same configuration pays).
+  ``compile_warm_from_cache`` / ``grad_compile_warm_from_cache`` say whether the warm
+  compile was indeed a persistent-cache hit (``jax.monitoring`` events);
+* the forward time of :func:`~vntsmc_jax.batch_metrics` (best of ``repeats``, after
+  compilation), realization-steps per second, the same study by a plain NumPy loop (one
+  realization at a time, :func:`numpy_rollout`) and the ratio ``speedup_vs_numpy``;
+* ``recompiled``: whether new realizations or new gains of the same shapes retraced the
+  jitted forward (a trace counter in its Python body);
+* ``value_and_grad`` of a batched loss (mean settled RMS error) w.r.t. the gains: its time,
+  its ratio to the forward time and its peak memory (XLA's buffer assignment: arguments +
+  outputs + temporaries; the √N block checkpoint of :func:`~vntsmc_jax.drive` keeps it
+  ``O(B·(N/m + m))`` carries);
+* ``metrics_dtype`` (the dtype the streamed metrics came back in) and ``loss``, the batched
+  loss at the benchmark's gains, to compare precisions.
 
 The batch is sharded over ``jax.devices()`` (:func:`~vntsmc_jax.shard_batch`); on a
 CPU host ``vntsmc bench`` asks XLA for one host device per core
@@ -17,20 +31,25 @@ says how many were used.
 
 Realizations: the paper's arm, AVNTSMC, ``true_params`` of the default uncertainty
 model and its initial-state spread (no disturbance, no measurement noise, so the NumPy
-loop computes exactly the same thing).
+loop computes exactly the same thing).  ``dtype="float32"`` casts gains and realizations
+to float32; the loop then runs in float32 (the scan carry keeps the state's dtype).
 
 >>> r = run_benchmark(batches=(2,), horizon=0.01, numpy_steps=10, grad=False)
 >>> sorted(r[0])[:3]
-['batch', 'compile_s', 'dtype']
+['batch', 'compile_s', 'compile_warm_from_cache']
 """
 
 from __future__ import annotations
 
+import contextlib
+import shutil
+import tempfile
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental.compilation_cache import compilation_cache
 
 from vntsmc_jax import (
     MetricsConfig,
@@ -38,6 +57,7 @@ from vntsmc_jax import (
     batch_metrics,
     default_uncertainty,
     get_scenario,
+    require_float64,
     sample_realizations,
     shard_batch,
     study_loop,
@@ -45,12 +65,25 @@ from vntsmc_jax import (
 
 __all__ = ["numpy_rollout", "run_benchmark"]
 
+#: ``jax.monitoring`` event of a persistent compilation cache hit.
+CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
+
 
 def numpy_rollout(gains: dict, k_true, k_model, q0, dq0, num_steps: int, dt: float = 5e-4,
                   saturation: float = 80.0) -> np.ndarray:
     """AVNTSMC on the paper's arm, a plain NumPy loop (RK4, ZOH); returns e (N, 2).
 
-    ``gains``: ``{name: (2,) array}`` of :class:`~vntsmc_jax.AVNTSMCGains` fields.
+    The denominator of ``speedup_vs_numpy``: SPEC defaults (the paper's Coriolis matrix,
+    measured velocity in the model's Coriolis term, spectral norms), the smoothed switching
+    vector (47), forward-Euler adaptation (33)-(35) after the torque is computed.
+
+    Args:
+        gains: ``{name: (2,) array}`` of :class:`~vntsmc_jax.AVNTSMCGains` fields.
+        k_true, k_model: the arm's ``(k1, ..., k5)`` of the plant and of the controller.
+        q0, dq0: initial joint angles and rates.
+        num_steps: samples to simulate.
+        dt: sampling period (s).
+        saturation: torque limit (N·m) on each joint.
     """
     p, q, lam, vs = (np.asarray(gains[k], float) for k in ("p", "q", "lam", "varsigma"))
     d = np.stack([np.asarray(gains[k], float) for k in ("d1", "d2", "d3")])
@@ -116,12 +149,84 @@ def _best(fn, repeats):
     return min(times)
 
 
+@contextlib.contextmanager
+def _fresh_persistent_cache():
+    """Point JAX's persistent compilation cache at a new empty directory (every program
+    cached, whatever its compile time); restore the previous settings afterwards."""
+    names = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs",
+             "jax_persistent_cache_min_entry_size_bytes")
+    before = {k: getattr(jax.config, k) for k in names}
+    path = tempfile.mkdtemp(prefix="vntsmc-bench-xla-")
+    try:
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+        compilation_cache.reset_cache()  # the cache reads its directory once: re-read it
+        yield path
+    finally:
+        for k, v in before.items():
+            jax.config.update(k, v)
+        compilation_cache.reset_cache()
+        shutil.rmtree(path, ignore_errors=True)
+
+
+class _CacheHits:
+    """Counts persistent-cache hits (``jax.monitoring`` events) while active."""
+
+    def __init__(self):
+        self.count = 0
+
+    def __call__(self, event: str, **kwargs) -> None:
+        if event == CACHE_HIT_EVENT:
+            self.count += 1
+
+    def __enter__(self):
+        jax.monitoring.register_event_listener(self)
+        return self
+
+    def __exit__(self, *exc):
+        jax.monitoring.unregister_event_listener(self)
+
+
+def _cold_and_warm(jitted, *args):
+    """``(compiled, cold_s, warm_s, warm_from_cache)`` of ``jitted.lower(*args).compile()``:
+    first against an empty persistent cache, then after :func:`jax.clear_caches`."""
+    with _fresh_persistent_cache():
+        jax.clear_caches()
+        t = time.perf_counter()
+        compiled = jitted.lower(*args).compile()
+        cold = time.perf_counter() - t
+        jax.clear_caches()
+        with _CacheHits() as hits:
+            t = time.perf_counter()
+            jitted.lower(*args).compile()
+            warm = time.perf_counter() - t
+    return compiled, cold, warm, hits.count > 0
+
+
 def run_benchmark(batches=(1, 64, 1024), horizon: float = 4.0, dtype: str = "float64",
                   repeats: int = 2, numpy_steps: int = 2000, grad: bool = True,
                   progress=None) -> list[dict]:
-    """One result dict per batch size (see module docs); key ``forward_realization_steps_per_s``."""
+    """One result dict per batch size (keys in the module docs).
+
+    Args:
+        batches: batch sizes B.
+        horizon: simulated seconds (``steps = horizon / 0.5 ms``).
+        dtype: ``"float64"`` (needs ``jax_enable_x64``) or ``"float32"``.
+        repeats: forward and gradient timings are the best of this many calls.
+        numpy_steps: samples the NumPy loop simulates for its rate (independent of the
+            horizon and of B).
+        grad: also time ``value_and_grad``.
+        progress: ``str -> None`` for progress lines.
+
+    Raises:
+        ValueError: for an unknown ``dtype``.
+        vntsmc_jax.PrecisionError: for ``"float64"`` without ``jax_enable_x64``.
+    """
     if dtype not in ("float32", "float64"):
         raise ValueError(f"dtype must be float32 or float64, got {dtype!r}")
+    if dtype == "float64":
+        require_float64("vntsmc bench --dtype float64")
     say = progress or (lambda s: None)
     sc = get_scenario("arm")
     base = default_uncertainty(sc)
@@ -131,60 +236,79 @@ def run_benchmark(batches=(1, 64, 1024), horizon: float = 4.0, dtype: str = "flo
     loop = study_loop(sc, gains, horizon=horizon)
     settle = min(1.5, 0.5 * horizon)
     config = MetricsConfig(settle_time=settle)
-    cast = (lambda t: jax.tree.map(  # noqa: E731
-        lambda v: v.astype(jnp.float32) if jnp.issubdtype(v.dtype, jnp.floating) else v, t)
-        ) if dtype == "float32" else (lambda t: t)
+    real_dtype = jnp.dtype(dtype)
+
+    def cast(tree):
+        return jax.tree.map(lambda v: jnp.asarray(v, real_dtype)
+                            if jnp.issubdtype(jnp.asarray(v).dtype, jnp.floating) else v, tree)
+
     g = cast(gains)
     steps = loop.num_steps
 
-    # The NumPy loop: one realization, numpy_steps samples (its rate does not depend on B).
+    # The NumPy loop: one realization, numpy_steps samples (its rate depends neither on B
+    # nor on the horizon; a few samples would time its start-up rather than its loop).
     r1 = sample_realizations(unc, jax.random.key(0), 1, sc)
     kt = [float(np.asarray(getattr(r1.true_params, f))[0]) for f in ("k1", "k2", "k3", "k4", "k5")]
     km = [float(np.asarray(getattr(sc.model_params, f))) for f in ("k1", "k2", "k3", "k4", "k5")]
     gd = {k: np.asarray(v) for k, v in gains._asdict().items()}
-    n_np = min(numpy_steps, steps)
+    n_np = int(numpy_steps)
     t = time.perf_counter()
     numpy_rollout(gd, kt, km, np.asarray(r1.x0.x1[0]), np.asarray(r1.x0.x2[0]), n_np)
     numpy_rate = n_np / (time.perf_counter() - t)
     say(f"numpy loop: {numpy_rate:,.0f} steps/s")
 
-    fwd = jax.jit(lambda g, r: batch_metrics(loop, g, r, config))
+    traces = {"forward": 0}
 
-    def loss(g, r):
+    def forward(g, r):  # the Python body runs once per trace (= per compilation)
+        traces["forward"] += 1
+        return batch_metrics(loop, g, r, config)
+
+    fwd = jax.jit(forward)
+
+    def loss(g, r, num_valid):
+        """Mean settled RMS error over the batch's valid, non-diverged rows (shard_batch
+        pads the batch with copies of its last row)."""
         m = batch_metrics(loop, g, r, config)
-        w = (~m.diverged).astype(m.rms_error.dtype)
+        valid = jnp.arange(m.diverged.shape[0]) < num_valid
+        w = (valid & ~m.diverged).astype(m.rms_error.dtype)
         return jnp.sum(w * jnp.sum(m.rms_error_settled, axis=-1)) / jnp.maximum(jnp.sum(w), 1.0)
 
     vg = jax.jit(jax.value_and_grad(loss))
+    batch_loss = jax.jit(loss)
     out = []
     for batch in batches:
-        real, _ = shard_batch(cast(sample_realizations(unc, jax.random.key(1), batch, sc)))
-        t = time.perf_counter()
-        compiled = fwd.lower(g, real).compile()
-        compile_s = time.perf_counter() - t
+        real, num_valid = shard_batch(cast(sample_realizations(unc, jax.random.key(1), batch, sc)))
+        num_valid = jnp.asarray(num_valid, jnp.int32)
+        compiled, compile_s, compile_warm_s, warm_hit = _cold_and_warm(fwd, g, real)
         forward_s = _best(lambda c=compiled, r=real: c(g, r), repeats)
+        metrics = compiled(g, real)
         rate = batch * steps / forward_s
         res = {"batch": batch, "steps": steps, "dtype": dtype, "devices": len(jax.devices()),
-               "compile_s": compile_s, "forward_s": forward_s,
+               "compile_s": compile_s, "compile_warm_s": compile_warm_s,
+               "compile_warm_from_cache": warm_hit, "forward_s": forward_s,
                "forward_realization_steps_per_s": rate,
                "numpy_realization_steps_per_s": numpy_rate,
                "speedup_vs_numpy": rate / numpy_rate,
-               "forward_peak_bytes": _peak_bytes(compiled)}
-        # Changing realizations and gains must not recompile.
-        # (``lower().compile()`` bypasses the jit cache: one call fills it for this shape.)
+               "forward_peak_bytes": _peak_bytes(compiled),
+               "metrics_dtype": str(metrics.rms_error.dtype)}
+        # Changing realizations and gains must not retrace (nor recompile).
+        # (``lower().compile()`` bypasses the jit call cache: one call fills it for this shape.)
         real2, _ = shard_batch(cast(sample_realizations(unc, jax.random.key(2), batch, sc)))
         jax.block_until_ready(fwd(g, real))
-        before = fwd._cache_size()
+        before = traces["forward"]
         jax.block_until_ready(fwd(g, real2))
         jax.block_until_ready(fwd(jax.tree.map(lambda v: v * 1.01, g), real2))
-        res["recompiled"] = fwd._cache_size() > before
+        res["recompiled"] = traces["forward"] > before
         if grad:
-            t = time.perf_counter()
-            cg = vg.lower(g, real).compile()
-            res["grad_compile_s"] = time.perf_counter() - t
-            res["value_and_grad_s"] = _best(lambda c=cg, r=real: c(g, r), repeats)
+            cg, cold, warm, hit = _cold_and_warm(vg, g, real, num_valid)
+            res["grad_compile_s"], res["grad_compile_warm_s"] = cold, warm
+            res["grad_compile_warm_from_cache"] = hit
+            res["value_and_grad_s"] = _best(lambda c=cg, r=real: c(g, r, num_valid), repeats)
             res["grad_over_forward"] = res["value_and_grad_s"] / forward_s
             res["grad_peak_bytes"] = _peak_bytes(cg)
+            res["loss"] = float(cg(g, real, num_valid)[0])
+        else:
+            res["loss"] = float(batch_loss(g, real, num_valid))
         say(f"batch {batch}: {rate:,.0f} realization-steps/s")
         out.append(res)
     return out
