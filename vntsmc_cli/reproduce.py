@@ -11,7 +11,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="results/reproduce", help="output directory")
     p.add_argument("--horizon", type=float, default=6.0, help="simulated seconds (default 6)")
     p.add_argument("--gains", action="append", default=[], metavar="FILE",
-                   help="also simulate gains from a JSON file (e.g. tuned_gains.json); repeatable")
+                   help="also simulate gains from a JSON file (e.g. tuned_gains.json), constant "
+                        "or scheduled; repeatable")
     p.add_argument("--no-variants", action="store_true",
                    help="skip the SPEC-option and ς variants section")
 
