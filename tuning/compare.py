@@ -35,15 +35,18 @@ import numpy as np
 from .estimators import cosine, first_order_mean, zeroth_order
 from .methods import METHODS
 from .report import plot_progress
-from .run import run_methods, setup, widen
+from .run import _schedule_config, run_methods, setup, widen
 
-__all__ = ["DEFAULT_COMPARE_BUDGET", "DEFAULT_COMPARE_METHODS", "gradient_diagnostics",
-           "run_compare"]
+__all__ = ["DEFAULT_COMPARE_BUDGET", "DEFAULT_COMPARE_METHODS", "SCHEDULE_COMPARE_METHODS",
+           "gradient_diagnostics", "run_compare"]
 
 #: Search seconds per method and seed of the default comparison (5 seeds x 7 methods
 #: fit in about 20 minutes on 2 CPU cores with compilation and scoring).
 DEFAULT_COMPARE_BUDGET = 20.0
 DEFAULT_COMPARE_METHODS = ("random", "cmaes", "gradient", "smoothed", "alpha", "hybrid")
+#: The default with a schedule: sep-CMA-ES too (diagonal covariance, made for high dimension).
+SCHEDULE_COMPARE_METHODS = ("random", "cmaes", "sep-cmaes", "gradient", "smoothed", "alpha",
+                            "hybrid")
 
 
 def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8, seed: int = 0):
@@ -87,13 +90,19 @@ def _summarize(runs: list[dict], uses_gradient: bool) -> dict:
             "median_compile_seconds": med("compile_seconds"), "runs": runs}
 
 
-def run_compare(*, plant="arm", controller="avntsmc", methods=DEFAULT_COMPARE_METHODS,
+def run_compare(*, plant="arm", controller="avntsmc", methods=None,
                 seeds: int = 5, budget_seconds: float = DEFAULT_COMPARE_BUDGET, train=16,
                 validate=64, test=64, stress=64, stress_factor=1.5, config=None,
                 out="results/tune-compare", diagnostics: bool = True,
-                progress: bool = True) -> dict:
-    """Run the comparison (module docs) and write ``compare.json``, ``compare.md``, ``.png``."""
+                progress: bool = True, schedule: dict | None = None) -> dict:
+    """Run the comparison (module docs) and write ``compare.json``, ``compare.md``, ``.png``.
+
+    ``methods`` None: :data:`DEFAULT_COMPARE_METHODS`, with a ``schedule``
+    (:func:`tuning.run.setup`) :data:`SCHEDULE_COMPARE_METHODS`.
+    """
     t0 = time.time()
+    if methods is None:
+        methods = DEFAULT_COMPARE_METHODS if schedule is None else SCHEDULE_COMPARE_METHODS
     methods = tuple(methods)
     bad = [m for m in methods if m not in METHODS]
     if bad:
@@ -110,7 +119,7 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=DEFAULT_COMPARE_ME
             print(f"== seed {seed} ==", flush=True)
         job = setup(config=config, controller=controller, train=train, validate=validate,
                     test=test, stress=stress, seed=seed, plant=plant,
-                    stress_factor=stress_factor)
+                    stress_factor=stress_factor, schedule=schedule)
         (out / f"seed{seed}").mkdir(exist_ok=True)
         theta0, _, _ = widen(job, out=out / f"seed{seed}", resume=False, progress=progress)
         rows, results = run_methods(job, methods, theta0, budget=budget_seconds, seed=seed,
@@ -128,7 +137,8 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=DEFAULT_COMPARE_ME
         "config": {"plant": plant, "controller": controller, "methods": list(methods),
                    "seeds": seeds, "budget_seconds": budget_seconds, "train": train,
                    "validate": validate, "test": test, "stress": stress,
-                   "stress_factor": stress_factor},
+                   "stress_factor": stress_factor,
+                   **({} if schedule is None else {"schedule": _schedule_config(job["par"])})},
         "methods": {m: _summarize(per_method[m], METHODS[m]().uses_gradient) for m in methods},
         "diagnostics": diag, "wall_seconds": time.time() - t0,
     }
@@ -146,7 +156,10 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=DEFAULT_COMPARE_ME
 
 def _markdown(s: dict) -> str:
     c = s["config"]
-    L = [f"# Tuning methods compared: {c['plant']}, {c['controller']}", "",
+    sch = c.get("schedule")
+    L = [f"# Tuning methods compared: {c['plant']}, {c['controller']}"
+         + ("" if sch is None else f", gains scheduled on {sch['variable']} "
+            f"({len(sch['knots'])} knots: {', '.join(sch['fields'])})"), "",
          f"{c['seeds']} seeds, {c['budget_seconds']:g} s of search per method and seed from the "
          f"same widened start (compilation excluded); {c['train']} training, {c['validate']} "
          f"validation, {c['test']} test, {c['stress']} stress realizations (spreads x"

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vntsmc_jax import (
+    ScheduledGains,
     default_uncertainty,
     get_scenario,
     load_gains,
@@ -51,6 +52,7 @@ from .report import (
     write_figures,
     write_report,
 )
+from .schedule_report import plot_schedules
 from .splits import STRESS_FACTOR, Splits, make_splits
 
 __all__ = ["AUTO_METHODS", "DEFAULT_BUDGET", "default_horizons", "load_config",
@@ -193,9 +195,40 @@ def _check_inputs(controller, train, validate, test, stress):
             raise ValueError(f"{name} must be >= 1, got {v}")
 
 
+class _ScheduleProblem(TuningProblem):
+    """A :class:`TuningProblem` whose evaluation loops are keyed by law *and* schedule.
+
+    Scheduled gains and the constant presets it also scores are different programs.
+    """
+
+    def __init__(self, scenario, par, *args, **kwargs):
+        super().__init__(scenario, par, *args, **kwargs)
+        self._loops = {_loop_key(par.template): self.eval_loop}
+
+    def _loop_for(self, gains, which: str):
+        if which == "train":
+            return self.train_loop
+        key = _loop_key(gains)
+        if key not in self._loops:
+            self._loops[key] = study_loop(self.scenario, gains, horizon=self.validate_horizon,
+                                          measurement_noise=self.measurement_noise)
+        return self._loops[key]
+
+
+def _loop_key(gains):
+    if isinstance(gains, ScheduledGains):
+        return (gains.kind, gains.schedule)
+    return type(gains).__name__
+
+
 def setup(*, config=None, controller="avntsmc", init="paper", train=16, validate=64, test=64,
-          stress=64, seed=0, plant="arm", stress_factor=STRESS_FACTOR):
-    """The scenario, initial gains, splits, problem and evaluator of a tuning job."""
+          stress=64, seed=0, plant="arm", stress_factor=STRESS_FACTOR, schedule=None):
+    """The scenario, initial gains, splits, problem and evaluator of a tuning job.
+
+    ``schedule``: tune a gain schedule instead of constant gains, ``{"knots": K,
+    "variable": "time" | "error", "fields": (...)}`` (:func:`~tuning.parameterization.
+    parameterize`; K time knots spread over the training horizon).
+    """
     cfg = load_config(config)
     _check_inputs(controller, train, validate, test, stress)
     sc = get_scenario(plant)
@@ -209,12 +242,13 @@ def setup(*, config=None, controller="avntsmc", init="paper", train=16, validate
     weights = _section(cfg, "weights", settle_time=settle)
     gopts = _section(cfg, "gradient")
     unc = uncertainty_of(cfg, sc)
-    par = parameterize(g0, free=cfg.get("free"))
+    par = parameterize(g0, free=cfg.get("free"), schedule=schedule, horizon=th)
     splits = make_splits(unc, sc, seed=seed, train=train, validate=validate, test=test,
                          stress=stress, stress_factor=stress_factor)
-    pb = TuningProblem(sc, par, splits.train, splits.validate, weights=weights, gradient=gopts,
-                       measurement_noise=unc.has_measurement_noise, train_horizon=th,
-                       validate_horizon=vh)
+    problem = _ScheduleProblem if par.scheduled else TuningProblem
+    pb = problem(sc, par, splits.train, splits.validate, weights=weights, gradient=gopts,
+                 measurement_noise=unc.has_measurement_noise, train_horizon=th,
+                 validate_horizon=vh)
     return {"cfg": cfg, "scenario": sc, "g0": g0, "par": par, "splits": splits, "problem": pb,
             "evaluator": ProblemEvaluator(pb), "uncertainty": unc}
 
@@ -280,7 +314,7 @@ def run_methods(job, methods, theta0, *, budget: float, seed: int, out: Path | N
 def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, validate=64,
                test=64, stress=64, method="auto", budget_seconds=DEFAULT_BUDGET, seed=0,
                out="results/tune", resume=False, plant="arm", stress_factor=STRESS_FACTOR,
-               progress=True, figures=True) -> dict:
+               progress=True, figures=True, schedule=None) -> dict:
     """Run the whole job: every chosen method from one shared start, the best gains out.
 
     Stages: (0) the boundary layer ς is widened by forward simulations (the paper's
@@ -293,6 +327,10 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     Writes ``tuned_gains.json`` (the lowest validation objective of the run, whichever
     method found it), ``gains_<method>.json``, ``summary.json`` (``best_method``, every
     method's train, validation, test and stress figures), ``report.md`` and figures.
+
+    ``schedule`` (see :func:`setup`): the methods tune the base gains and the schedule
+    weights from the widened constant start (zero weights); the gains files then hold a
+    ``"schedule"`` object and ``schedules.png`` draws the tuned schedules.
     """
     t_start = time.time()
     cpu_start = time.process_time()
@@ -304,7 +342,7 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
         raise ValueError(f"--budget-seconds must be > 0, got {budget_seconds}")
     job = setup(config=config, controller=controller, init=init, train=train,
                 validate=validate, test=test, stress=stress, seed=seed, plant=plant,
-                stress_factor=stress_factor)
+                stress_factor=stress_factor, schedule=schedule)
     out.mkdir(parents=True, exist_ok=True)
     sc, pb, ev, splits = job["scenario"], job["problem"], job["evaluator"], job["splits"]
     theta0, scores, widen_wall = widen(job, out=out, resume=resume, progress=progress)
@@ -331,6 +369,11 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
         plot_progress(out / "progress.png", {k: r.history for k, r in results.items()},
                       title=f"{plant} {kind}: best validation objective vs search time")
         _before_after_figures(job, best_gains, out)
+        if job["par"].scheduled:
+            plot_schedules(best_gains, references={"widened start": ev.gains(theta0).base},
+                           horizon=pb.eval_loop.num_steps * sc.sampling_period,
+                           labels=sc.dof_labels(), path=out / "schedules.png",
+                           title=f"{plant} {kind}: tuned schedules ({best})")
     wall = time.time() - t_start
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     summary = {
@@ -341,7 +384,8 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
                    "stress_factor": stress_factor, "methods": list(methods),
                    "budget_seconds_per_method": per,
                    "train_horizon": pb.train_loop.num_steps * sc.sampling_period,
-                   "validate_horizon": pb.eval_loop.num_steps * sc.sampling_period},
+                   "validate_horizon": pb.eval_loop.num_steps * sc.sampling_period,
+                   **({"schedule": _schedule_config(job["par"])} if job["par"].scheduled else {})},
         "widening": {"wall_seconds": widen_wall,
                      "scores": [{"varsigma_factor": f, "train_objective": v}
                                 for f, v in scores]},
@@ -360,6 +404,14 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     return summary
 
 
+def _schedule_config(par) -> dict | None:
+    """``{variable, knots, fields}`` of a scheduled parameterization (None: constant)."""
+    if not par.scheduled:
+        return None
+    s = par.schedule
+    return {"variable": s.variable, "knots": list(s.knots), "fields": list(s.fields)}
+
+
 def _json_default(o):
     if isinstance(o, np.generic):
         return o.item()
@@ -373,15 +425,19 @@ def _before_after_figures(job, tuned, out: Path) -> None:
     g0 = job["g0"]
     vh = pb.eval_loop.num_steps * sc.sampling_period
     nloop = study_loop(sc, g0, horizon=vh)
+    own = isinstance(tuned, ScheduledGains)  # a scheduled law is another loop
+    tloop = study_loop(sc, tuned, horizon=vh) if own else nloop
     nom = take(nominal_realizations(sc, 1), 0)
     before = nloop(g0, nom.true_params, nom.model_params, nom.x0, nom.disturbance_params)
-    after = nloop(tuned, nom.true_params, nom.model_params, nom.x0, nom.disturbance_params)
+    after = tloop(tuned, nom.true_params, nom.model_params, nom.x0, nom.disturbance_params)
     noise = job["uncertainty"].has_measurement_noise
     bloop = study_loop(sc, g0, horizon=vh, measurement_noise=noise, record_every=20)
+    tbloop = (study_loop(sc, tuned, horizon=vh, measurement_noise=noise, record_every=20)
+              if own else bloop)
     B = jax.tree_util.tree_leaves(splits.test)[0].shape[0]
     sub = take(splits.test, jnp.arange(min(B, 32)))
     bands = {}
-    for lab, g in (("initial gains", g0), ("tuned", tuned)):
-        trj = trajectories(bloop, g, sub)
+    for lab, g, lp in (("initial gains", g0, bloop), ("tuned", tuned, tbloop)):
+        trj = trajectories(lp, g, sub)
         bands[lab] = (jax.device_get(trj.t[0]), jax.device_get(trj.e))
     write_figures(out, nominal_before=before, nominal_after=after, bands=bands, scenario=sc)

@@ -31,6 +31,41 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", default="arm",
                    help="registered scenario (default: arm); horizons and settle time follow "
                         "it (arm: 2 s train, 4 s validation, 0.5 s settle)")
+    add_schedule_arguments(p)
+
+
+def _knot_count(text: str) -> int:
+    k = int(text)
+    if k < 1:
+        raise argparse.ArgumentTypeError(f"needs K >= 1 knots, got {k}")
+    return k
+
+
+def add_schedule_arguments(p: argparse.ArgumentParser) -> None:
+    """``--schedule K``, ``--schedule-on``, ``--schedule-gains`` (tune and tune-compare)."""
+    p.add_argument("--schedule", type=_knot_count, default=None, metavar="K",
+                   help="tune a gain schedule on K knots (time: spread over the training "
+                        "horizon; error: over the normalised error 0..1) instead of constant "
+                        "gains; the weights start at 0, i.e. at the constant start")
+    p.add_argument("--schedule-on", choices=("time", "error"), default="time",
+                   help="scheduling variable (default: time)")
+    p.add_argument("--schedule-gains", default=None, metavar="G1,G2,...",
+                   help="gains to schedule (default: every schedulable gain of the controller: "
+                        "lam,varsigma,d1,d2,d3 for avntsmc, lam,varsigma,b1,b2,b3 for ntsmc)")
+
+
+def schedule_option(args) -> dict | None:
+    """The ``schedule`` argument of :func:`tuning.run.run_tuning` from the parsed flags."""
+    if args.schedule is None:
+        if args.schedule_gains is not None or args.schedule_on != "time":
+            raise ValueError("--schedule-on and --schedule-gains need --schedule K")
+        return None
+    fields = None
+    if args.schedule_gains is not None:
+        fields = tuple(f.strip() for f in args.schedule_gains.split(",") if f.strip())
+        if not fields:
+            raise ValueError("--schedule-gains names no gain")
+    return {"knots": args.schedule, "variable": args.schedule_on, "fields": fields}
 
 
 def run(args) -> int:
@@ -40,5 +75,5 @@ def run(args) -> int:
                    train=args.train, validate=args.validate, test=args.test,
                    stress=args.stress, stress_factor=args.stress_factor, method=args.method,
                    budget_seconds=args.budget_seconds, seed=args.seed, out=args.out,
-                   resume=args.resume, plant=args.plant)
+                   resume=args.resume, plant=args.plant, schedule=schedule_option(args))
     return 130 if s.get("interrupted") else 0

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import argparse
 
+from .tune import add_schedule_arguments, schedule_option
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", default="arm")
     p.add_argument("--controller", choices=("avntsmc", "ntsmc"), default="avntsmc")
     p.add_argument("--methods", default=None,
-                   help="comma-separated (default: random,cmaes,gradient,smoothed,alpha,hybrid)")
+                   help="comma-separated (default: random,cmaes,gradient,smoothed,alpha,hybrid; "
+                        "with --schedule also sep-cmaes)")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--budget-seconds", type=float, default=20.0,
                    help="search seconds per method and seed (compilation excluded); default 20")
@@ -21,15 +24,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-diagnostics", action="store_true",
                    help="skip the gradient-estimator cosines (one extra compile)")
     p.add_argument("--out", default="results/tune-compare")
+    add_schedule_arguments(p)
 
 
 def run(args) -> int:
-    from tuning.compare import DEFAULT_COMPARE_METHODS, run_compare
+    from tuning.compare import run_compare
 
     methods = (tuple(m.strip() for m in args.methods.split(",") if m.strip())
-               if args.methods else DEFAULT_COMPARE_METHODS)
+               if args.methods else None)
     run_compare(plant=args.plant, controller=args.controller, methods=methods,
                 seeds=args.seeds, budget_seconds=args.budget_seconds, train=args.train,
                 validate=args.validate, test=args.test, stress=args.stress,
-                config=args.config, diagnostics=not args.no_diagnostics, out=args.out)
+                config=args.config, diagnostics=not args.no_diagnostics, out=args.out,
+                schedule=schedule_option(args))
     return 0
