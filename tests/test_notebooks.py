@@ -2,10 +2,13 @@
 
 Every ``notebooks/*.ipynb`` is executed fresh (kernel ``python3``) with
 ``VNTSMC_NOTEBOOK_QUICK=1`` from a temporary working directory; any cell error fails its
-test.  The notebooks run concurrently (each in its own kernel process): they spend most of
-their time in single-threaded XLA compilation, so on 2 cores this takes about 100 s instead
-of about 190 s one after the other.  Committed notebooks must have no
-outputs, so no stale outputs can be committed.
+test, and each notebook checks its key outputs with ``assert`` cells (01: the reproduced
+overshoots of NTSMC2/NTSMC3; 02: divergence counts and outcome fractions of the study; 03:
+the gradient check and the tuned objective below the start's; 04: the user plant tracks).
+The notebooks run concurrently (each in its own kernel process): they spend most of their
+time in single-threaded XLA compilation, so on 2 cores this takes about 100 s instead of
+about 190 s one after the other.  Committed notebooks must have no outputs, so no stale
+outputs can be committed.
 """
 
 from __future__ import annotations
@@ -52,6 +55,14 @@ def test_notebook_documents_and_reads_the_quick_variable(path):
         f"{path.name}: the first cell must document {QUICK_VARIABLE}")
     code = "\n".join(c.source for c in nb.cells if c.cell_type == "code")
     assert f'os.environ.get("{QUICK_VARIABLE}")' in code, f"{path.name} does not read it"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_checks_its_key_outputs(path):
+    nb = _read(path)
+    checks = [i for i, c in enumerate(nb.cells)
+              if c.cell_type == "code" and re.search(r"^\s*assert\b", c.source, re.MULTILINE)]
+    assert checks, f"{path.name}: no cell asserts anything about the notebook's results"
 
 
 async def _execute_all(paths, workdir: Path, env: dict) -> dict:
