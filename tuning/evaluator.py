@@ -56,6 +56,11 @@ class ProblemEvaluator:
 
         self._fns = {False: jax.jit(many), True: jax.jit(many_grad)}
         self._compiled: dict = {}
+        #: seconds each (K, grad) shape took to compile, and the shapes called since
+        #: :meth:`reset_usage` (a method's compile cost is that of the shapes it uses,
+        #: whichever method compiled them first).
+        self.compile_times: dict = {}
+        self.used: set = set()
         self.calls = {"losses": 0, "value_and_grad": 0}
 
     # -- parameter vectors --------------------------------------------------------------------
@@ -80,11 +85,21 @@ class ProblemEvaluator:
         t = time.perf_counter()
         pts = jax.ShapeDtypeStruct((int(k), self.dim), self._dtype)
         self._compiled[key] = self._fns[bool(grad)].lower(pts, self.problem.train).compile()
-        return time.perf_counter() - t
+        self.compile_times[key] = time.perf_counter() - t
+        return self.compile_times[key]
+
+    def reset_usage(self) -> None:
+        """Forget which shapes were called (see :attr:`used`)."""
+        self.used = set()
+
+    def usage_compile_seconds(self) -> float:
+        """Compile seconds of the shapes called since :meth:`reset_usage`."""
+        return float(sum(self.compile_times.get(k, 0.0) for k in self.used))
 
     def _call(self, points, grad: bool):
         points = np.asarray(points, dtype=np.float64).reshape(-1, self.dim)
         key = (points.shape[0], bool(grad))
+        self.used.add(key)
         if key not in self._compiled:
             self.compile(*key)
         return self._compiled[key](jax.numpy.asarray(points, self._dtype), self.problem.train)

@@ -62,7 +62,7 @@ __all__ = ["AUTO_METHODS", "DEFAULT_BUDGET", "default_horizons", "load_config",
 #: (compilation, the ς widening, validation, test and figures come on top).
 DEFAULT_BUDGET = 90.0
 #: What ``--method auto`` runs (see the README for the measurement behind the choice).
-AUTO_METHODS = ("cmaes", "random")
+AUTO_METHODS = ("random",)
 
 _TOP = {"train_horizon", "validate_horizon", "weights", "gradient", "methods", "uncertainty",
         "free", "continuation"}
@@ -300,12 +300,17 @@ def run_methods(job, methods, theta0, *, budget: float, seed: int, out: Path | N
         if progress:
             print(f"{name}: {budget:.0f} s of search from the shared start")
         settings = dict(job["cfg"].get("methods", {}).get(name, {}))
+        ev.reset_usage()
         res = run_method(METHODS[name](**settings), ev, theta0, budget_seconds=budget, seed=seed,
                          out=out, resume=resume, progress=progress, label=name)
         results[name] = res
         scores = _score(pb, ev.gains(res.theta), splits)
         deg = perturbation_degradation(ev, res.theta, seed=seed) if robustness else None
         rows[name] = _row(name, res, scores, deg)
+        # The evaluator is shared: a shape another method compiled first still costs this
+        # method its compile time (what it would pay alone); the driver's own count is kept.
+        rows[name]["compile_seconds"] = ev.usage_compile_seconds()
+        rows[name]["compile_seconds_paid"] = res.compile_seconds
         if res.interrupted:
             break
     return rows, results
