@@ -34,7 +34,7 @@ model and its initial-state spread (no disturbance, no measurement noise, so the
 loop computes exactly the same thing).  ``dtype="float32"`` casts gains and realizations
 to float32; the loop then runs in float32 (the scan carry keeps the state's dtype).
 
->>> r = run_benchmark(batches=(2,), horizon=0.01, numpy_steps=10, grad=False)
+>>> r = run_benchmark(batches=(2,), horizon=0.01, dtype="float32", numpy_steps=10, grad=False)
 >>> sorted(r[0])[:3]
 ['batch', 'compile_s', 'compile_warm_from_cache']
 """
