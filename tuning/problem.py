@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vntsmc_jax import AVNTSMCGains, Metrics, run_metrics, study_loop
+from vntsmc_jax import AVNTSMCGains, Metrics, ScheduledGains, run_metrics, study_loop
 from vntsmc_jax.uncertainty import Realizations
 
 from .objective import Weights, batch_objective, loss_terms, metrics_config, risk_weights
@@ -55,6 +55,13 @@ class GradientOptions(NamedTuple):
     grad_eps: float = 0.0  # gradient-only smoothing of the fractional powers (0: exact)
     saturation: str = "exact"  # saturation gradient: "exact" or "straight_through"
     per_realization_clip: float = 0.0  # clip each realization's gradient norm (0: off)
+
+
+def loop_key(gains):
+    """Which compiled evaluation loop ``gains`` need: the law, and the schedule if any."""
+    if isinstance(gains, ScheduledGains):
+        return (gains.kind, gains.schedule)
+    return ("avntsmc" if isinstance(gains, AVNTSMCGains) else "ntsmc", None)
 
 
 class StepValue(NamedTuple):
@@ -99,7 +106,7 @@ class TuningProblem:
                                      saturation_gradient=gradient.saturation)
         self.eval_loop = study_loop(scenario, g0, horizon=validate_horizon,
                                     measurement_noise=self.measurement_noise)
-        self._eval_loops = {par.kind: self.eval_loop}
+        self._eval_loops = {loop_key(g0): self.eval_loop}
         self.validate_horizon = validate_horizon
         self.config = metrics_config(self.weights)
         if int(gradient.truncate) < 0:
@@ -174,12 +181,12 @@ class TuningProblem:
     def _loop_for(self, gains, which: str):
         if which == "train":
             return self.train_loop
-        kind = "avntsmc" if isinstance(gains, AVNTSMCGains) else "ntsmc"
-        if kind not in self._eval_loops:
-            self._eval_loops[kind] = study_loop(self.scenario, gains,
-                                                horizon=self.validate_horizon,
-                                                measurement_noise=self.measurement_noise)
-        return self._eval_loops[kind]
+        key = loop_key(gains)
+        if key not in self._eval_loops:
+            self._eval_loops[key] = study_loop(self.scenario, gains,
+                                               horizon=self.validate_horizon,
+                                               measurement_noise=self.measurement_noise)
+        return self._eval_loops[key]
 
     def _forward(self, gains, batch: Realizations, which: str) -> Metrics:
         loop = self._loop_for(gains, which)

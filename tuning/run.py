@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vntsmc_jax import (
+    NTSMCGains,
     ScheduledGains,
     default_uncertainty,
     get_scenario,
@@ -195,32 +196,6 @@ def _check_inputs(controller, train, validate, test, stress):
             raise ValueError(f"{name} must be >= 1, got {v}")
 
 
-class _ScheduleProblem(TuningProblem):
-    """A :class:`TuningProblem` whose evaluation loops are keyed by law *and* schedule.
-
-    Scheduled gains and the constant presets it also scores are different programs.
-    """
-
-    def __init__(self, scenario, par, *args, **kwargs):
-        super().__init__(scenario, par, *args, **kwargs)
-        self._loops = {_loop_key(par.template): self.eval_loop}
-
-    def _loop_for(self, gains, which: str):
-        if which == "train":
-            return self.train_loop
-        key = _loop_key(gains)
-        if key not in self._loops:
-            self._loops[key] = study_loop(self.scenario, gains, horizon=self.validate_horizon,
-                                          measurement_noise=self.measurement_noise)
-        return self._loops[key]
-
-
-def _loop_key(gains):
-    if isinstance(gains, ScheduledGains):
-        return (gains.kind, gains.schedule)
-    return type(gains).__name__
-
-
 def setup(*, config=None, controller="avntsmc", init="paper", train=16, validate=64, test=64,
           stress=64, seed=0, plant="arm", stress_factor=STRESS_FACTOR, schedule=None):
     """The scenario, initial gains, splits, problem and evaluator of a tuning job.
@@ -236,7 +211,7 @@ def setup(*, config=None, controller="avntsmc", init="paper", train=16, validate
         g0 = sc.gains[sc.preset(controller)]
     else:
         g0 = load_gains(init, n=sc.plant.n)
-        if (controller == "ntsmc") != (type(g0).__name__ == "NTSMCGains"):
+        if (controller == "ntsmc") != isinstance(getattr(g0, "base", g0), NTSMCGains):
             raise ValueError(f"{init}: gains are not {controller} gains")
     th, vh, settle = default_horizons(sc, cfg)
     weights = _section(cfg, "weights", settle_time=settle)
@@ -245,10 +220,9 @@ def setup(*, config=None, controller="avntsmc", init="paper", train=16, validate
     par = parameterize(g0, free=cfg.get("free"), schedule=schedule, horizon=th)
     splits = make_splits(unc, sc, seed=seed, train=train, validate=validate, test=test,
                          stress=stress, stress_factor=stress_factor)
-    problem = _ScheduleProblem if par.scheduled else TuningProblem
-    pb = problem(sc, par, splits.train, splits.validate, weights=weights, gradient=gopts,
-                 measurement_noise=unc.has_measurement_noise, train_horizon=th,
-                 validate_horizon=vh)
+    pb = TuningProblem(sc, par, splits.train, splits.validate, weights=weights,
+                       gradient=gopts, measurement_noise=unc.has_measurement_noise,
+                       train_horizon=th, validate_horizon=vh)
     return {"cfg": cfg, "scenario": sc, "g0": g0, "par": par, "splits": splits, "problem": pb,
             "evaluator": ProblemEvaluator(pb), "uncertainty": unc}
 
