@@ -172,8 +172,9 @@ class TuningProblem:
 
         ``raws`` holds each free gain stacked on a leading axis of length ``K``; all
         ``K × B`` rollouts run in one vectorized call (about twice the throughput of
-        ``K`` separate calls here).  Used by the line search and the random-search
-        baseline alike; compiles once per ``K``.
+        ``K`` separate calls here).  The forward counterpart of :meth:`value_and_grad`
+        (:class:`~tuning.evaluator.ProblemEvaluator` batches the same function over flat
+        vectors); compiles once per ``K``.
         """
         return np.asarray(self._many(raws, self.train))
 

@@ -1,6 +1,6 @@
 """Exact-gradient descent: an Adam direction and a batched line search (``gradient``).
 
-Per iteration (the rules of :func:`tuning.optimize.tune`'s line search):
+Per iteration:
 
 1. query the loss and gradient at θ (``K = 1``, ``grad=True``);
 2. ``a = adam(clip(g))`` (global-norm clip, Adam with unit rate: only a direction);
@@ -10,10 +10,9 @@ Per iteration (the rules of :func:`tuning.optimize.tune`'s line search):
 4. if none lowers it, θ stays, the Adam moments are reset and the cached gradient is
    reused (the next direction is the per-coordinate-normalized gradient, no new gradient
    query), and the radius becomes half the shortest trial;
-5. the method is done when the radius falls below ``min_radius``: after a failed search
-   as in :func:`~tuning.optimize.tune`, and also after an accepted step shorter than
-   ``min_radius`` (``tune`` continued those until its step count; here the iterate moves
-   below the resolution that matters, and the driver has no step count).
+5. the method is done when the radius falls below ``min_radius``: after a failed search,
+   and also after an accepted step shorter than ``min_radius`` (the iterate then moves
+   below the resolution that matters; the driver has no step count to run out).
 
 A gradient query whose loss or gradient is not finite is retried ``retries`` times (a
 deterministic evaluator answers the same again: the method is then done).  The step
@@ -125,7 +124,7 @@ def pathwise(line_search: int = 6, radius: float = 0.3, min_radius: float = 1e-3
 
     Args:
         line_search: trial lengths ``L`` per search query (``>= 2``); 6 spans
-            ``radius/16 … 2 radius``, the setting of :class:`tuning.optimize.TuneConfig`.
+            ``radius/16 … 2 radius``.
         radius: first trial radius in θ units (0.3: ~30 % on every log-gain).
         min_radius: done below this radius (a local minimum to this resolution).
         clip: global-norm clip of the gradient before Adam.
