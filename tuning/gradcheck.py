@@ -3,6 +3,7 @@
 For each free scalar θ_j:  FD_j = (L(θ + h e_j) - L(θ - h e_j)) / (2h), and the relative
 error |AD_j - FD_j| / max(|AD_j|, |FD_j|, floor).  Use it on a smooth configuration
 (exact gradients: ``truncate = 0``, no surrogates), where both must agree.
+``tests/test_tuning_problem.py`` runs it on short loops, also where the torque saturates.
 """
 
 from __future__ import annotations
@@ -20,8 +21,6 @@ def gradient_check(problem, raw: dict, *, h: float = 1e-5, floor: float = 1e-8,
     Returns:
         one dict per scalar: ``name``, ``index``, ``autodiff``, ``finite_difference``,
         ``rel_error``.
-
-    >>> # see tests/test_tuning_gradcheck.py for a run on a short smooth loop
     """
     ad = problem.value_and_grad(raw).grad
     rows = []

@@ -1,4 +1,7 @@
-"""Report and figures of a tuning run (markdown + matplotlib, Agg backend)."""
+"""Report and figures of a tuning run (markdown + matplotlib).
+
+The backend is left to matplotlib (``vntsmc``'s ``main`` sets ``MPLBACKEND=Agg``).
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""Figures of a study: percentile bands over time and metric box plots (matplotlib, Agg)."""
+"""Figures of a study: percentile bands over time and metric box plots (matplotlib).
+
+The backend is left to matplotlib (``vntsmc``'s ``main`` sets ``MPLBACKEND=Agg``).
+"""
 
 from __future__ import annotations
 
