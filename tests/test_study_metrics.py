@@ -94,7 +94,13 @@ def test_gradient_matches_central_differences_and_no_recompile():
         m = batch_metrics(loop, g0._replace(lam=lam), sc_r, cfg)
         return jnp.mean(m.rms_error ** 2)
 
-    f = jax.jit(jax.value_and_grad(loss))
+    traces = []
+
+    def traced_loss(lam):  # the Python body runs once per trace (= per compilation)
+        traces.append(lam.shape)
+        return loss(lam)
+
+    f = jax.jit(jax.value_and_grad(traced_loss))
     lam = jnp.asarray([1.0, 1.2])
     _, grad = f(lam)
     h = 1e-5
@@ -103,7 +109,7 @@ def test_gradient_matches_central_differences_and_no_recompile():
         fd = (loss(lam + e) - loss(lam - e)) / (2 * h)
         np.testing.assert_allclose(grad[i], fd, rtol=1e-4)
     f(lam * 1.1)
-    assert f._cache_size() == 1
+    assert len(traces) == 1  # new gains, same shapes: no retrace, no recompilation
 
 
 def test_sharded_equals_unsharded_on_two_host_devices():
