@@ -15,7 +15,7 @@ batched evaluator; the test and stress sets are scored once per method at the en
                      runs: [{seed, train, validation, test_objective, test_diverged,
                              stress_objective, stress_diverged, evaluations, queries,
                              compile_seconds, search_seconds, wall_seconds, stop,
-                             perturbation}]}
+                             perturbation, history}]}
     diagnostics: {seed, at_start: {...}, at_gradient_end: {...}} (estimator cosines)
     wall_seconds
 
@@ -126,7 +126,7 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=None,
                                     out=None, resume=False, progress=progress)
         for m, r in rows.items():
             r = {k: v for k, v in r.items() if not k.endswith("_metrics")}
-            per_method[m].append({"seed": seed, **r})
+            per_method[m].append({"seed": seed, **r, "history": results[m].history})
             histories[m].append(results[m].history)
         if diagnostics and seed == 0:
             ev = job["evaluator"]

@@ -122,6 +122,9 @@ def plot_progress(path, histories: dict, *, title: str = "", ax=None):
             warnings.simplefilter("ignore", RuntimeWarning)
             med = np.nanmedian(ys, axis=0) if len(ys) > 1 else ys[0]
             lo, hi = np.nanmin(ys, axis=0), np.nanmax(ys, axis=0)
+        # The median is drawn once every run has a validated point (before that it would
+        # mix a changing set of runs); the band covers whatever runs exist.
+        med = np.where(np.all(np.isfinite(ys), axis=0), med, np.nan)
         (line,) = ax.plot(grid, med, label=name, lw=1.6)
         if len(ys) > 1:
             ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
