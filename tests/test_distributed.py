@@ -156,6 +156,8 @@ TUNING_STEP = textwrap.dedent("""
 """)
 
 
+# Two processes compiling value_and_grad (~40 s on 2 cores): slow.
+@pytest.mark.slow
 def test_tuning_step_on_a_global_batch_equals_one_process():
     def argv(i, coordinator):
         return ["-c", TUNING_STEP, coordinator, str(i)]

@@ -13,6 +13,7 @@ import signal
 import time
 
 import numpy as np
+import pytest
 from test_distributed import TIMEOUT, cli, finish, free_port, launch, load
 
 ARGS = ["--controller", "NTSMC2", "--realizations", "48", "--chunk", "2", "--horizon", "1",
@@ -67,6 +68,9 @@ def test_killed_study_resumes_to_the_uninterrupted_result(tmp_path):
     assert not (out / "checkpoint").exists()
 
 
+# Three launches of a two-process study (~45 s on 2 cores): slow; the single-process kill
+# test above stays in the default run.
+@pytest.mark.slow
 def test_killed_two_process_study_resumes_on_one_process(tmp_path):
     ref, out = tmp_path / "ref", tmp_path / "out"
     args = [*ARGS[:-4], "--bands", "0", "--seed", "3"]  # no band figures: one compile less

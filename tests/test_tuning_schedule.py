@@ -46,6 +46,8 @@ def test_schedule_figure(tmp_path):
     assert [a.get_title() for a in fig.axes if a.get_visible()] == ["λ", "d1"]
 
 
+# A whole scheduled tuning job (~35-70 s on 2 cores): slow.
+@pytest.mark.slow
 def test_tiny_scheduled_tuning_job_writes_a_scheduled_gains_file(tmp_path):
     cfg = tmp_path / "cfg.json"
     cfg.write_text(json.dumps({"train_horizon": 0.05, "validate_horizon": 0.05,
