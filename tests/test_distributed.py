@@ -35,8 +35,9 @@ def env(devices: int = 1) -> dict:
     e.update(JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1", PYTHONUNBUFFERED="1",
              VNTSMC_CACHE_DIR="off")  # hermetic: compile every program here
     e.pop("JAX_COMPILATION_CACHE_DIR", None)
-    if devices > 1:
-        e["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    # Always explicit: a single-process study otherwise splits the CPU into one device
+    # per core.
+    e["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
     return e
 
 

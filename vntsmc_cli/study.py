@@ -43,14 +43,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true",
                    help="continue the interrupted study checkpointed in OUT/checkpoint (same "
                         "options; the number of processes may differ); starts afresh if none")
+    p.add_argument("--host-devices", type=int, default=None, metavar="N",
+                   help="on a CPU host, split the CPU into N XLA devices so the batch runs on "
+                        "N cores (default: the number of cores for a single-process study, 1 "
+                        "per process with --distributed; a value in XLA_FLAGS wins)")
     _join.add_arguments(p)
 
 
 def run(args) -> int:
+    if args.host_devices is not None and args.host_devices < 1:
+        raise ValueError("--host-devices must be >= 1")
     if not args.distributed:
         if any(v is not None for v in (args.coordinator, args.num_processes, args.process_id)):
             raise ValueError("--coordinator, --num-processes and --process-id need --distributed")
+        from .bench import use_host_devices
+
+        # One XLA CPU device runs the scan on one core; the sharded batch uses them all.
+        use_host_devices(args.host_devices)
         return _study(args, "")
+    if args.host_devices is not None:
+        from .bench import use_host_devices
+
+        use_host_devices(args.host_devices)
     index, count = _join.join(args.coordinator, args.num_processes, args.process_id,
                               timeout=args.join_timeout)
     label = f"[process {index}/{count}] "
