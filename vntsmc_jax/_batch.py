@@ -23,7 +23,6 @@ from .uncertainty import Realizations, disturbance_torque, noisy_measurement
 __all__ = ["batch_metrics", "batch_trajectories", "block_size", "run_metrics", "study_loop"]
 
 
-
 def study_loop(scenario, gains=None, *, horizon: float | None = None,
                measurement_noise: bool = False, controller_options=None, **config) -> ClosedLoop:
     """A :class:`ClosedLoop` of ``scenario`` wired for realizations.

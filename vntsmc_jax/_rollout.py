@@ -27,6 +27,7 @@ import numpy as np
 from ._controllers import Controller, ControllerState
 from ._gains import AVNTSMCGains, GainsError, NTSMCGains, validate_gains
 from ._integrators import make_integrator
+from ._metrics import finalize, init_accumulator, update_accumulator, window
 from ._plant import Plant, PlantState, check_plant
 from ._reference import ReferenceSample
 from ._schedule import ScheduledGains, check_scheduled_inputs, controller_schedule
@@ -370,8 +371,6 @@ def drive(loop: ClosedLoop, gains, true_params, model_params, x0, disturbance_pa
     Returns:
         :class:`DriveResult`.
     """
-    from ._metrics import finalize, init_accumulator, update_accumulator, window
-
     N = loop.num_steps
     if record:
         m = loop.record_every
@@ -393,10 +392,9 @@ def drive(loop: ClosedLoop, gains, true_params, model_params, x0, disturbance_pa
         c, a = state
         if W:
             cut = (k % W == 0) & (k > 0)
-            c = c._replace(x=jax.tree.map(lambda v: jnp.where(cut, jax.lax.stop_gradient(v), v),
-                                          c.x),
-                           ctrl=jax.tree.map(lambda v: jnp.where(
-                               cut, jax.lax.stop_gradient(v), v), c.ctrl))
+            stop = lambda tree: jax.tree.map(  # noqa: E731
+                lambda v: jnp.where(cut, jax.lax.stop_gradient(v), v), tree)
+            c = c._replace(x=stop(c.x), ctrl=stop(c.ctrl))
         c2, rec = loop.step(gains, true_params, model_params, disturbance_params, c, k,
                             measurement_params)
         if a is not None:
