@@ -178,9 +178,9 @@ def perturbation_degradation(ev: ProblemEvaluator, theta, *, sigma: float = 0.05
             "worst": float(np.max(f[1:]))}
 
 
-def _score(pb, gains, splits: Splits) -> dict:
+def _score(pb, gains, splits: Splits, sets=("validate", "test", "stress")) -> dict:
     out = {}
-    for which in ("validate", "test", "stress"):
+    for which in sets:
         batch = getattr(splits, which)
         v, _, m = pb.objective(gains, batch, "validate")
         out[which] = metric_row(which, v, m)
@@ -278,7 +278,8 @@ def run_methods(job, methods, theta0, *, budget: float, seed: int, out: Path | N
         res = run_method(METHODS[name](**settings), ev, theta0, budget_seconds=budget, seed=seed,
                          out=out, resume=resume, progress=progress, label=name)
         results[name] = res
-        scores = _score(pb, ev.gains(res.theta), splits)
+        # The driver already has the validation objective of res.theta: score the rest.
+        scores = _score(pb, ev.gains(res.theta), splits, ("test", "stress"))
         deg = perturbation_degradation(ev, res.theta, seed=seed) if robustness else None
         rows[name] = _row(name, res, scores, deg)
         # The evaluator is shared: a shape another method compiled first still costs this
