@@ -177,3 +177,45 @@ def test_tuning_step_on_a_global_batch_equals_one_process():
     for k, v in one["grad"].items():
         np.testing.assert_allclose(two["grad"][k], v, rtol=1e-12, atol=1e-300, err_msg=k)
     assert any(np.any(np.asarray(v) != 0) for v in one["grad"].values())
+
+
+TUNE_TINY = ["--train", "8", "--validate", "8", "--test", "8", "--stress", "8",
+             "--budget-seconds", "3", "--method", "random"]
+
+
+# Two processes compiling the tuner's programs, then one more run alone (~2 min): slow.
+@pytest.mark.slow
+def test_tune_distributed_trains_on_one_global_batch(tmp_path):
+    cfg = tmp_path / "tiny.json"
+    cfg.write_text(json.dumps({"train_horizon": 0.05, "validate_horizon": 0.05,
+                               "weights": {"settle_time": 0.0}}))
+    two, one = tmp_path / "two", tmp_path / "one"
+
+    def argv(i, coordinator):
+        return cli("tune", "--config", str(cfg), *TUNE_TINY, "--out", str(two),
+                   "--distributed", "--coordinator", coordinator, "--num-processes", "2",
+                   "--process-id", str(i), "--join-timeout", "60")
+
+    (rc0, text0), (rc1, text1) = distributed(argv)
+    assert rc0 == 0 and rc1 == 0, (text0 + text1)[-3000:]
+    assert "[process 1/2]" in text1 and "process 0 shows progress" in text1
+    rc, text = finish([launch(cli("tune", "--config", str(cfg), *TUNE_TINY, "--out", str(one)))])[0]
+    assert rc == 0, text[-3000:]
+    s2 = json.loads((two / "summary.json").read_text())
+    s1 = json.loads((one / "summary.json").read_text())
+    assert (s2["config"]["processes"], s2["config"]["devices"]) == (2, 2)
+    assert (s1["config"]["processes"], s1["config"]["devices"]) == (1, 1)
+    # The ς widening scores the same 7 candidates on the training set: the global batch's
+    # objective (a cross-process mean) equals the single-process one.
+    f2 = [r["train_objective"] for r in s2["widening"]["scores"]]
+    f1 = [r["train_objective"] for r in s1["widening"]["scores"]]
+    np.testing.assert_allclose(f2, f1, rtol=1e-12)
+    assert (two / "tuned_gains.json").exists()
+
+
+def test_tune_distributed_needs_a_training_set_that_splits(tmp_path):
+    rc, text = finish([launch(cli("tune", "--train", "3", "--distributed", "--coordinator",
+                                  f"127.0.0.1:{free_port()}", "--num-processes", "1",
+                                  "--process-id", "0", "--out", str(tmp_path)), devices=2)])[0]
+    assert rc == 2, text[-3000:]
+    assert "does not split over 2 devices" in text

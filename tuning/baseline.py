@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import math
 
+import jax
+import jax.numpy as jnp
 import numpy as np
-
-from .parameterization import to_gains
 
 __all__ = ["continuation"]
 
@@ -27,14 +27,19 @@ def continuation(problem, raw: dict, *, factor: float = 3.0, probes: int = 6,
     """
     if "varsigma" not in raw:
         return raw, []
-    scores = []
+    cands = []
     for k in range(probes + 1):
         cand = dict(raw)
         cand["varsigma"] = raw["varsigma"] + _log_shift(problem, k * math.log(factor))
-        v, _, _ = problem.objective(to_gains(problem.par, cand), problem.train, "train")
-        scores.append((factor**k, v))
-        if progress:
-            print(f"  boundary layer x{factor**k:g}: training objective {v:.4g}", flush=True)
+        cands.append(cand)
+    # All probes in one batched call on the training set (a global batch in a
+    # multi-process run: the mean is then a cross-process reduction).
+    stacked = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *cands)
+    values = problem.train_losses(stacked)
+    scores = [(factor**k, float(v)) for k, v in enumerate(values)]
+    if progress:
+        for f, v in scores:
+            print(f"  boundary layer x{f:g}: training objective {v:.4g}", flush=True)
     best = int(np.nanargmin([s for _, s in scores]))
     out = dict(raw)
     out["varsigma"] = raw["varsigma"] + _log_shift(problem, best * math.log(factor))

@@ -193,7 +193,8 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *, budget_seconds: 
                patience: int = 5, checkpoint_every: int = 5, out: str | Path | None = None,
                resume: bool = False, progress: bool = True,
                callback: Callable[[dict], None] | None = None,
-               label: str | None = None) -> RunResult:
+               label: str | None = None, agree: Callable | None = None,
+               write_checkpoint: bool = True) -> RunResult:
     """Run ``method`` on ``evaluator`` from ``theta0`` (module docs for the rules).
 
     Args:
@@ -215,6 +216,13 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *, budget_seconds: 
             ``grad``, ``train`` (incumbent), ``validation`` (best), ``evaluations``,
             ``seconds`` and the method's ``diagnostics``.  It may raise KeyboardInterrupt.
         label: names the checkpoint (default: the method's name).
+        agree: in a multi-process run (``vntsmc tune --distributed``) every process runs
+            the same method on the same global training batch and must take the same
+            decisions; ``agree(value)`` returns process 0's value of each stop decision
+            (the budget test reads each process's clock) and validation objective.
+            ``None``: one process.
+        write_checkpoint: write the checkpoint (``False`` on every process but 0; all read
+            it on ``resume``).
 
     Returns:
         :class:`RunResult`.
@@ -252,6 +260,8 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *, budget_seconds: 
     def validate(theta, train):
         t = time.perf_counter()
         v = float(evaluator.validate(theta))
+        if agree is not None:
+            v = float(agree(v))
         book.validation_seconds += time.perf_counter() - t
         book.validated, book.last_val_query = np.array(theta, dtype=float), book.queries
         if math.isfinite(v) and not v >= book.best_val:  # best_val NaN before the first
@@ -286,6 +296,8 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *, budget_seconds: 
                 stop = "budget"
             elif patience and book.stale >= patience:
                 stop = "patience"
+            if agree is not None:
+                stop = agree(stop)
             if stop:
                 break
             t = time.perf_counter()
@@ -323,7 +335,7 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *, budget_seconds: 
                 book.event("improve", float(train))
             if due(theta, train):
                 validate(theta, float(train))
-            if path is not None and book.queries % checkpoint_every == 0:
+            if path is not None and write_checkpoint and book.queries % checkpoint_every == 0:
                 _save(path, header, log, book)
             bar.update((min(book.budget_used, budget_seconds) - bar.n) if finite_budget else 1)
             bar.set_postfix_str(f"train={train:.4g} val={book.best_val:.4g} "
@@ -336,7 +348,7 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *, budget_seconds: 
     except KeyboardInterrupt:
         stop, interrupted = "interrupted", True
     clock()
-    if path is not None:
+    if path is not None and write_checkpoint:
         _save(path, header, log, book)
     try:  # the end validation (not checkpointed); a second Ctrl-C skips it
         theta, train = method.incumbent(state)

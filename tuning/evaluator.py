@@ -55,6 +55,9 @@ class ProblemEvaluator:
             return jax.vmap(one)(points)
 
         self._fns = {False: jax.jit(many), True: jax.jit(many_grad)}
+        # A training set sharded over several devices (a global batch of a multi-process
+        # run) gets its candidates replicated on the same devices.
+        self._points_sharding = _replicated_like(problem.train)
         self._compiled: dict = {}
         #: seconds each (K, grad) shape took to compile, and the shapes called since
         #: :meth:`reset_usage` (a method's compile cost is that of the shapes it uses,
@@ -83,7 +86,8 @@ class ProblemEvaluator:
         if key in self._compiled:
             return 0.0
         t = time.perf_counter()
-        pts = jax.ShapeDtypeStruct((int(k), self.dim), self._dtype)
+        pts = jax.ShapeDtypeStruct((int(k), self.dim), self._dtype,
+                                   sharding=self._points_sharding)
         self._compiled[key] = self._fns[bool(grad)].lower(pts, self.problem.train).compile()
         self.compile_times[key] = time.perf_counter() - t
         return self.compile_times[key]
@@ -102,7 +106,10 @@ class ProblemEvaluator:
         self.used.add(key)
         if key not in self._compiled:
             self.compile(*key)
-        return self._compiled[key](jax.numpy.asarray(points, self._dtype), self.problem.train)
+        pts = np.asarray(points, dtype=self._dtype)
+        pts = (jax.numpy.asarray(pts) if self._points_sharding is None
+               else jax.device_put(pts, self._points_sharding))
+        return self._compiled[key](pts, self.problem.train)
 
     def losses(self, points) -> np.ndarray:
         """``(K, d) -> (K,)`` training objective of each candidate (one batched call)."""
@@ -122,3 +129,13 @@ class ProblemEvaluator:
     def evaluate(self, point, batch, which: str = "validate"):
         """``(objective, terms, metrics)`` of ``point`` on any batch (reporting)."""
         return self.problem.objective(self.gains(point), batch, which)
+
+
+def _replicated_like(batch):
+    """A replicated sharding over the devices of ``batch`` (None: one device)."""
+    leaf = jax.tree_util.tree_leaves(batch)[0]
+    sharding = getattr(leaf, "sharding", None)
+    mesh = getattr(sharding, "mesh", None)
+    if mesh is None or len(sharding.device_set) < 2:
+        return None
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())

@@ -197,8 +197,13 @@ def _check_inputs(controller, train, validate, test, stress):
 
 
 def setup(*, config=None, controller="avntsmc", init="paper", train=16, validate=64, test=64,
-          stress=64, seed=0, plant="arm", stress_factor=STRESS_FACTOR, schedule=None):
+          stress=64, seed=0, plant="arm", stress_factor=STRESS_FACTOR, schedule=None,
+          distributed=False):
     """The scenario, initial gains, splits, problem and evaluator of a tuning job.
+
+    ``distributed``: the training set is one global batch over every device of every
+    process (:func:`~tuning.splits.make_splits` ``global_train``), so the training
+    objective and its gradient are cross-process reductions.
 
     ``schedule``: tune a gain schedule instead of constant gains, ``{"knots": K,
     "variable": "time" | "error", "fields": (...)}`` (:func:`~tuning.parameterization.
@@ -219,7 +224,8 @@ def setup(*, config=None, controller="avntsmc", init="paper", train=16, validate
     unc = uncertainty_of(cfg, sc)
     par = parameterize(g0, free=cfg.get("free"), schedule=schedule, horizon=th)
     splits = make_splits(unc, sc, seed=seed, train=train, validate=validate, test=test,
-                         stress=stress, stress_factor=stress_factor)
+                         stress=stress, stress_factor=stress_factor,
+                         global_train=distributed)
     pb = TuningProblem(sc, par, splits.train, splits.validate, weights=weights,
                        gradient=gopts, measurement_noise=unc.has_measurement_noise,
                        train_horizon=th, validate_horizon=vh)
@@ -240,7 +246,8 @@ def widen(job, *, out: Path, resume: bool, progress: bool) -> tuple[np.ndarray, 
         if progress:
             print("start: widening the boundary layer ς (forward simulations only):")
         raw0, scores = continuation(pb, raw0, progress=progress)
-        wide_file.write_text(json.dumps(raw_to_json(raw0)))
+        if jax.process_index() == 0:
+            wide_file.write_text(json.dumps(raw_to_json(raw0)))
     return ev.flatten(raw0), scores, time.time() - t0
 
 
@@ -276,7 +283,9 @@ def run_methods(job, methods, theta0, *, budget: float, seed: int, out: Path | N
         settings = dict(job["cfg"].get("methods", {}).get(name, {}))
         ev.reset_usage()
         res = run_method(METHODS[name](**settings), ev, theta0, budget_seconds=budget, seed=seed,
-                         out=out, resume=resume, progress=progress, label=name)
+                         out=out, resume=resume, progress=progress, label=name,
+                         agree=_agree_with_process_0() if jax.process_count() > 1 else None,
+                         write_checkpoint=jax.process_index() == 0)
         results[name] = res
         # The driver already has the validation objective of res.theta: score the rest.
         scores = _score(pb, ev.gains(res.theta), splits, ("test", "stress"))
@@ -294,7 +303,7 @@ def run_methods(job, methods, theta0, *, budget: float, seed: int, out: Path | N
 def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, validate=64,
                test=64, stress=64, method="auto", budget_seconds=DEFAULT_BUDGET, seed=0,
                out="results/tune", resume=False, plant="arm", stress_factor=STRESS_FACTOR,
-               progress=True, figures=True, schedule=None) -> dict:
+               progress=True, figures=True, schedule=None, distributed=False) -> dict:
     """Run the whole job: every chosen method from one shared start, the best gains out.
 
     Stages: (0) the boundary layer ς is widened by forward simulations (the paper's
@@ -311,6 +320,12 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     ``schedule`` (see :func:`setup`): the methods tune the base gains and the schedule
     weights from the widened constant start (zero weights); the gains files then hold a
     ``"schedule"`` object and ``schedules.png`` draws the tuned schedules.
+
+    ``distributed`` (``vntsmc tune --distributed``, after ``jax.distributed.initialize``):
+    the training set is one global batch over every process's devices; every process runs
+    the same methods and takes process 0's stop decisions and validation objectives
+    (``agree`` of :func:`~tuning.driver.run_method`), and only process 0 writes files and
+    shows progress.  Returns the summary on every process.
     """
     t_start = time.time()
     cpu_start = time.process_time()
@@ -322,7 +337,9 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
         raise ValueError(f"--budget-seconds must be > 0, got {budget_seconds}")
     job = setup(config=config, controller=controller, init=init, train=train,
                 validate=validate, test=test, stress=stress, seed=seed, plant=plant,
-                stress_factor=stress_factor, schedule=schedule)
+                stress_factor=stress_factor, schedule=schedule, distributed=distributed)
+    main = jax.process_index() == 0
+    progress = progress and main
     out.mkdir(parents=True, exist_ok=True)
     sc, pb, ev, splits = job["scenario"], job["problem"], job["evaluator"], job["splits"]
     theta0, scores, widen_wall = widen(job, out=out, resume=resume, progress=progress)
@@ -330,11 +347,13 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     rows, results = run_methods(job, methods, theta0, budget=per, seed=seed, out=out,
                                 resume=resume, progress=progress)
     for name, res in results.items():
-        save_gains(ev.gains(res.theta), out / f"gains_{name}.json")
+        if main:
+            save_gains(ev.gains(res.theta), out / f"gains_{name}.json")
     finite = {k: r for k, r in rows.items() if math.isfinite(r["validation"])}
     best = min(finite or rows, key=lambda k: (finite or rows)[k]["validation"])
     best_gains = ev.gains(results[best].theta)
-    save_gains(best_gains, out / "tuned_gains.json")
+    if main:
+        save_gains(best_gains, out / "tuned_gains.json")
     interrupted = any(r.interrupted for r in results.values())
     if progress:
         print("scoring the scenario's presets on the test and stress sets ...", flush=True)
@@ -343,7 +362,7 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     for name, g in sc.gains.items():
         presets[f"{name} (preset)"] = _score(pb, g, splits)
     presets["widened start"] = _score(pb, ev.gains(theta0), splits)
-    if figures and not interrupted:
+    if figures and not interrupted and main:
         if progress:
             print("figures ...", flush=True)
         plot_progress(out / "progress.png", {k: r.history for k, r in results.items()},
@@ -363,6 +382,7 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
                    "validate": validate, "test": test, "stress": stress, "seed": seed,
                    "stress_factor": stress_factor, "methods": list(methods),
                    "budget_seconds_per_method": per,
+                   "processes": jax.process_count(), "devices": jax.device_count(),
                    "train_horizon": pb.train_loop.num_steps * sc.sampling_period,
                    "validate_horizon": pb.eval_loop.num_steps * sc.sampling_period,
                    **({"schedule": _schedule_config(job["par"])} if job["par"].scheduled else {})},
@@ -372,6 +392,8 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
         "wall_seconds": wall, "cpu_seconds": time.process_time() - cpu_start,
         "peak_rss_mb": peak,
     }
+    if not main:
+        return summary
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
     write_report(out / "report.md", summary, initial=job["g0"], tuned=best_gains)
     if progress:
@@ -382,6 +404,21 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
         print(f"wrote {out}/tuned_gains.json, summary.json, report.md, figures")
         print(f"total wall time {wall:.0f} s, peak RSS {peak:.0f} MB")
     return summary
+
+
+def _agree_with_process_0():
+    """``agree`` of :func:`~tuning.driver.run_method`: process 0's stop code or value."""
+    from jax.experimental import multihost_utils
+
+    codes = ("", "done", "max_queries", "budget", "patience")
+
+    def agree(value):
+        if isinstance(value, str):
+            i = multihost_utils.broadcast_one_to_all(np.asarray(codes.index(value), np.int32))
+            return codes[int(i)]
+        return float(multihost_utils.broadcast_one_to_all(np.asarray(value, np.float64)))
+
+    return agree
 
 
 def _schedule_config(par) -> dict | None:

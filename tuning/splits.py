@@ -20,6 +20,7 @@ from typing import NamedTuple
 import jax
 
 from vntsmc_jax import sample_realizations
+from vntsmc_jax.distributed import sample_global
 from vntsmc_jax.uncertainty import Realizations, scale_uncertainty
 
 __all__ = ["Splits", "make_splits"]
@@ -37,11 +38,15 @@ class Splits(NamedTuple):
 
 def make_splits(uncertainty, scenario, *, seed: int, train: int, validate: int, test: int,
                 stress: int, stress_factor: float = STRESS_FACTOR,
-                train_uncertainty=None) -> Splits:
+                train_uncertainty=None, global_train: bool = False) -> Splits:
     """The four disjoint sets (module docs).
 
     ``train_uncertainty`` (default ``uncertainty``) lets a method train on another model
     (e.g. an inflated one) while validation, test and stress stay as documented.
+    ``global_train``: the training set is one global batch sharded over every device of
+    every process (:func:`~vntsmc_jax.distributed.sample_global`; each process draws its
+    own rows, and the rows are the same plants as without it); the other sets are drawn
+    whole by each process.
     """
     for name, v in (("train", train), ("validate", validate), ("test", test),
                     ("stress", stress)):
@@ -49,8 +54,16 @@ def make_splits(uncertainty, scenario, *, seed: int, train: int, validate: int, 
             raise ValueError(f"the {name} set needs at least 1 realization, got {v}")
     key = jax.random.key(seed)
     tu = uncertainty if train_uncertainty is None else train_uncertainty
+    if global_train:
+        size = jax.device_count()
+        if int(train) % size:
+            raise ValueError(f"the training set of {train} realizations does not split over "
+                             f"{size} devices: give a multiple of {size}")
+        train_set = sample_global(tu, jax.random.fold_in(key, 1), int(train), scenario)
+    else:
+        train_set = sample_realizations(tu, jax.random.fold_in(key, 1), train, scenario)
     return Splits(
-        train=sample_realizations(tu, jax.random.fold_in(key, 1), train, scenario),
+        train=train_set,
         validate=sample_realizations(uncertainty, key, validate, scenario),
         test=sample_realizations(uncertainty, jax.random.fold_in(key, 2), test, scenario),
         stress=sample_realizations(scale_uncertainty(uncertainty, stress_factor),

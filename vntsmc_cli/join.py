@@ -17,7 +17,7 @@ import os
 import sys
 import threading
 
-__all__ = ["EXIT_PEERS", "add_arguments", "fail", "join"]
+__all__ = ["EXIT_PEERS", "add_arguments", "check_arguments", "fail", "join", "run_joined"]
 
 #: Exit status of a process that lost (or never found) its peers.
 EXIT_PEERS = 3
@@ -93,3 +93,32 @@ def fail(message: str, status: int = EXIT_PEERS) -> None:
     sys.stderr.write(message.rstrip() + "\n")
     sys.stderr.flush()
     os._exit(status)
+
+
+def check_arguments(args) -> None:
+    """``--coordinator``, ``--num-processes`` and ``--process-id`` need ``--distributed``."""
+    if not args.distributed and any(
+            v is not None for v in (args.coordinator, args.num_processes, args.process_id)):
+        raise ValueError("--coordinator, --num-processes and --process-id need --distributed")
+
+
+def run_joined(args, body, command: str) -> int:
+    """Join the run described by ``args``, then ``body(label)``; errors end every process.
+
+    ``label`` is ``"[process i/P] "`` for log lines.  A failure that names the transport
+    (a peer gone) ends this process with :data:`EXIT_PEERS`, any other with status 2, at
+    once (:func:`fail`), so no process waits at JAX's shutdown barrier for a dead peer.
+    """
+    index, count = join(args.coordinator, args.num_processes, args.process_id,
+                        timeout=args.join_timeout)
+    label = f"[process {index}/{count}] "
+    try:
+        return body(label)
+    except Exception as exc:  # a peer may be gone: end now, not at JAX's shutdown barrier
+        text = str(exc)
+        peer = any(w in text for w in ("Gloo", "gloo", "UNAVAILABLE", "Connection", "DEADLINE"))
+        if peer:
+            fail(f"{label}vntsmc {command}: error: a peer process failed or became "
+                 f"unreachable ({text.splitlines()[0][:300]})")
+        fail(f"{label}vntsmc {command}: error: {text}", status=2)
+    return 2

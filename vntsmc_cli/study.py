@@ -53,31 +53,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     if args.host_devices is not None and args.host_devices < 1:
         raise ValueError("--host-devices must be >= 1")
-    if not args.distributed:
-        if any(v is not None for v in (args.coordinator, args.num_processes, args.process_id)):
-            raise ValueError("--coordinator, --num-processes and --process-id need --distributed")
-        from .bench import use_host_devices
+    _join.check_arguments(args)
+    from .bench import use_host_devices
 
+    if not args.distributed:
         # One XLA CPU device runs the scan on one core; the sharded batch uses them all.
         use_host_devices(args.host_devices)
         return _study(args, "")
     if args.host_devices is not None:
-        from .bench import use_host_devices
-
         use_host_devices(args.host_devices)
-    index, count = _join.join(args.coordinator, args.num_processes, args.process_id,
-                              timeout=args.join_timeout)
-    label = f"[process {index}/{count}] "
-    try:
-        return _study(args, label)
-    except Exception as exc:  # a peer may be gone: end now, not at JAX's shutdown barrier
-        text = str(exc)
-        peer = any(w in text for w in ("Gloo", "gloo", "UNAVAILABLE", "Connection", "DEADLINE"))
-        if peer:
-            _join.fail(f"{label}vntsmc study: error: a peer process failed or became "
-                       f"unreachable ({text.splitlines()[0][:300]})")
-        _join.fail(f"{label}vntsmc study: error: {text}", status=2)
-    return 2
+    return _join.run_joined(args, lambda label: _study(args, label), "study")
 
 
 def _study(args, label: str) -> int:

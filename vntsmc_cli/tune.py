@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from . import join as _join
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="tuning config (JSON or TOML)")
@@ -32,6 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="registered scenario (default: arm); horizons and settle time follow "
                         "it (arm: 2 s train, 4 s validation, 0.5 s settle)")
     add_schedule_arguments(p)
+    _join.add_arguments(p)
 
 
 def _knot_count(text: str) -> int:
@@ -69,11 +72,27 @@ def schedule_option(args) -> dict | None:
 
 
 def run(args) -> int:
+    _join.check_arguments(args)
+    if not args.distributed:
+        return _tune(args, "")
+    return _join.run_joined(args, lambda label: _tune(args, label), "tune")
+
+
+def _tune(args, label: str) -> int:
+    import jax
+
     from tuning.run import run_tuning
 
+    if args.distributed:
+        print(f"{label}tuning on {jax.device_count()} device(s) of {jax.process_count()} "
+              "process(es)" + ("" if jax.process_index() == 0 else
+                               "; process 0 shows progress and writes the outputs"), flush=True)
     s = run_tuning(config=args.config, controller=args.controller, init=args.init,
                    train=args.train, validate=args.validate, test=args.test,
                    stress=args.stress, stress_factor=args.stress_factor, method=args.method,
                    budget_seconds=args.budget_seconds, seed=args.seed, out=args.out,
-                   resume=args.resume, plant=args.plant, schedule=schedule_option(args))
+                   resume=args.resume, plant=args.plant, schedule=schedule_option(args),
+                   distributed=args.distributed)
+    if args.distributed and jax.process_index() != 0:
+        print(f"{label}done", flush=True)
     return 130 if s.get("interrupted") else 0
