@@ -233,3 +233,28 @@ def test_gains_json_roundtrip_and_malformed_files(tmp_path):
     with pytest.raises(GainsError, match="not valid JSON"):
         load_gains(bad)
     assert isinstance(gains_from_dict(d), AVNTSMCGains)
+
+
+@pytest.mark.parametrize("form", ["paper", "christoffel"])
+def test_arm_fused_terms_equal_the_separate_functions(form):
+    """The arm's fused ``terms``/``accel`` (one sincos per evaluation) against the
+    separate mass, Coriolis, damping and gravity functions and a NumPy solve."""
+    from vntsmc_jax.plants import PAPER_TRUE_PARAMS
+
+    arm = two_link_arm(form)
+    mech = arm.mechanical
+    assert mech.terms is not None and mech.accel is not None
+    rng = np.random.default_rng(3)
+    params = PAPER_TRUE_PARAMS._replace(damping=jnp.asarray([0.3, 0.7]))
+    for _ in range(5):
+        q, dq, v, tau = (jnp.asarray(rng.normal(size=2) * 2) for _ in range(4))
+        M, bias = mech.terms(params, q, dq, v)
+        C = mech.coriolis(params, q, dq)
+        want_bias = C @ v + mech.damping(params) @ v + mech.gravity(params, q)
+        np.testing.assert_allclose(M, mech.mass(params, q), rtol=1e-15)
+        np.testing.assert_allclose(bias, want_bias, rtol=1e-14, atol=1e-14)
+        M_np = np.asarray(mech.mass(params, q))
+        rhs = np.asarray(tau - (mech.coriolis(params, q, dq) @ dq + mech.damping(params) @ dq
+                                + mech.gravity(params, q)))
+        np.testing.assert_allclose(mech.accel(params, q, dq, tau), np.linalg.solve(M_np, rhs),
+                                   rtol=1e-13, atol=1e-13)

@@ -142,8 +142,8 @@ def _make_law(plant: Plant, robust_fn, *, norm: str, coriolis_velocity: str, str
             norms = (diag_norm(surf.xi, norm), diag_norm(surf.xi, norm), eye_norm)
             robust, bound = robust_fn(gains, b_hat, surf, norms, norm_x1, norm_x2)
             v = x2 if coriolis_velocity == "measured" else ref.dx1d
-            M0 = mech.mass(model, x1)
-            u = -M0 @ (robust + surf.nominal - ref.ddx1d) + mech.bias(model, x1, x2, v)
+            M0, bias = mech.mass_and_bias(model, x1, x2, v)
+            u = -M0 @ (robust + surf.nominal - ref.ddx1d) + bias
         else:
             f1 = plant.f1(model, x1, x2)
             de = f1 - ref.dx1d

@@ -55,12 +55,25 @@ class Mechanical(NamedTuple):
     gravity: Callable[..., Array]
     damping: Callable[..., Array]
     solve: Callable[[Array, Array], Array] = jnp.linalg.solve
+    #: Optional fused ``terms(params, q, dq, v) -> (M(q), C(q, q') v + D v + g(q))`` that
+    #: shares work between the four (the arm: one ``sincos`` of all its angles instead of
+    #: four); ``None``: :meth:`mass` and :meth:`bias` separately.
+    terms: Callable[..., tuple[Array, Array]] | None = None
+    #: Optional fused ``accel(params, q, dq, τ) -> M⁻¹(τ - C q' - D q' - g)`` (the plant's
+    #: ``x2'``); ``None``: :meth:`mass_and_bias` then :attr:`solve`.
+    accel: Callable[..., Array] | None = None
 
     def bias(self, params: Params, q: Array, dq: Array, v: Array) -> Array:
         """``C(q, q') v + D v + g(q)``: (n,)."""
         C = self.coriolis(params, q, dq)
         D = self.damping(params)
         return C @ v + D @ v + self.gravity(params, q)
+
+    def mass_and_bias(self, params: Params, q: Array, dq: Array, v: Array):
+        """``(M(q), C(q, q') v + D v + g(q))``, fused when :attr:`terms` is given."""
+        if self.terms is not None:
+            return self.terms(params, q, dq, v)
+        return self.mass(params, q), self.bias(params, q, dq, v)
 
 
 class Plant(NamedTuple):
@@ -98,8 +111,10 @@ class Plant(NamedTuple):
         """``x2' = f2 + G u`` (n,); ``u`` already includes any disturbance."""
         mech = self.mechanical
         if mech is not None:
-            M = mech.mass(params, x1)
-            return mech.solve(M, u - mech.bias(params, x1, x2, x2))
+            if mech.accel is not None:
+                return mech.accel(params, x1, x2, u)
+            M, bias = mech.mass_and_bias(params, x1, x2, x2)
+            return mech.solve(M, u - bias)
         return self.f2(params, x1, x2) + self.G(params, x1, x2) @ u
 
     def dynamics(self, params: Params, x: PlantState, u: Array) -> PlantState:

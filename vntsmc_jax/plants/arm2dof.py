@@ -26,6 +26,7 @@ import jax.numpy as jnp
 from .._plant import Mechanical, Plant
 from .._trig import cos as _cos
 from .._trig import sin as _sin
+from .._trig import sincos as _sincos
 
 __all__ = ["ArmParams", "PAPER_MODEL_PARAMS", "PAPER_TRUE_PARAMS", "arm_energy", "two_link_arm"]
 
@@ -85,6 +86,44 @@ def _coriolis_fn(form: str):
     return coriolis
 
 
+def _fused_fns(form: str):
+    """``terms(params, q, dq, v) -> (M, C v + D v + g)`` and ``accel(params, q, dq, τ) -> q''``.
+
+    The same arithmetic as :func:`mass_matrix`, :func:`gravity`, the Coriolis matrix,
+    :func:`damping` and :func:`solve2` (checked against them in the tests), written on
+    scalars with one ``sincos`` of ``(q1, q2, q1 + q2)`` instead of four calls: the scan
+    body of a rollout gets about a third smaller, so it traces, compiles and
+    differentiates faster.
+    """
+
+    def scalars(params: ArmParams, q: Array, dq: Array, v: Array):
+        q1, q2 = q[0], q[1]
+        s, c = _sincos(jnp.stack([q1, q2, q1 + q2]))
+        s1, s2, s12, c2 = s[0], s[1], s[2], c[1]
+        k1, k2, k3, k4, k5 = params.k1, params.k2, params.k3, params.k4, params.k5
+        m11, m12, m22 = k1 + 2.0 * k2 * c2, k3 + k2 * c2, k3 + 0.0 * c2
+        dq1, dq2, v1, v2 = dq[0], dq[1], v[0], v[1]
+        h = k2 * s2
+        c12 = -h * dq2 if form == "paper" else -h * (dq1 + dq2)
+        dv = params.damping * v
+        b1 = ((-h * dq2) * v1 + c12 * v2 + dv[0]) + (k4 * s1 + k5 * s12)
+        b2 = ((h * dq1) * v1 + dv[1]) + k5 * s12
+        return m11, m12, m22, b1, b2
+
+    def terms(params: ArmParams, q: Array, dq: Array, v: Array):
+        m11, m12, m22, b1, b2 = scalars(params, q, dq, v)
+        M = jnp.stack([jnp.stack([m11, m12]), jnp.stack([m12, m22])])
+        return M, jnp.stack([b1, b2])
+
+    def accel(params: ArmParams, q: Array, dq: Array, tau: Array):
+        m11, m12, m22, b1, b2 = scalars(params, q, dq, dq)
+        r1, r2 = tau[0] - b1, tau[1] - b2
+        det = m11 * m22 - m12 * m12
+        return jnp.stack([(m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det])
+
+    return terms, accel
+
+
 def damping(params: ArmParams) -> Array:
     """``D`` (2, 2)."""
     return jnp.diag(params.damping)
@@ -117,7 +156,9 @@ def two_link_arm(coriolis: str = "paper") -> Plant:
     2
     """
     cor = _coriolis_fn(coriolis)
-    mech = Mechanical(mass=mass_matrix, coriolis=cor, gravity=gravity, damping=damping, solve=solve2)
+    terms, accel = _fused_fns(coriolis)
+    mech = Mechanical(mass=mass_matrix, coriolis=cor, gravity=gravity, damping=damping, solve=solve2,
+                      terms=terms, accel=accel)
 
     def f1(params, x1, x2):
         del params, x1
