@@ -35,7 +35,7 @@ import numpy as np
 from .estimators import cosine, first_order_mean, zeroth_order
 from .methods import METHODS
 from .report import plot_progress
-from .run import _schedule_config, run_methods, setup, widen
+from .run import AUTO_METHODS, _schedule_config, run_methods, setup, widen
 
 __all__ = ["DEFAULT_COMPARE_BUDGET", "DEFAULT_COMPARE_METHODS", "SCHEDULE_COMPARE_METHODS",
            "gradient_diagnostics", "run_compare"]
@@ -104,9 +104,9 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=None,
     if methods is None:
         methods = DEFAULT_COMPARE_METHODS if schedule is None else SCHEDULE_COMPARE_METHODS
     methods = tuple(methods)
-    bad = [m for m in methods if m not in METHODS]
+    bad = [m for m in methods if m not in METHODS and m != "auto"]
     if bad:
-        raise ValueError(f"unknown method(s) {bad}; choose from {', '.join(METHODS)}")
+        raise ValueError(f"unknown method(s) {bad}; choose from auto, {', '.join(METHODS)}")
     if seeds < 1 or not budget_seconds > 0:
         raise ValueError("--seeds must be >= 1 and --budget-seconds > 0")
     out = Path(out)
@@ -122,12 +122,22 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=None,
                     stress_factor=stress_factor, schedule=schedule)
         (out / f"seed{seed}").mkdir(exist_ok=True)
         theta0, _, _ = widen(job, out=out / f"seed{seed}", resume=False, progress=progress)
-        rows, results = run_methods(job, methods, theta0, budget=budget_seconds, seed=seed,
+        single = tuple(m for m in methods if m != "auto")
+        rows, results = run_methods(job, single, theta0, budget=budget_seconds, seed=seed,
                                     out=None, resume=False, progress=progress)
-        for m, r in rows.items():
-            r = {k: v for k, v in r.items() if not k.endswith("_metrics")}
-            per_method[m].append({"seed": seed, **r, "history": results[m].history})
-            histories[m].append(results[m].history)
+        hist = {m: results[m].history for m in single}
+        if "auto" in methods:  # what `vntsmc tune --method auto` does with the same budget
+            if progress:
+                print(f"auto = {', '.join(AUTO_METHODS)}, sharing {budget_seconds:g} s",
+                      flush=True)
+            arows, aresults = run_methods(job, AUTO_METHODS, theta0,
+                                          budget=budget_seconds / len(AUTO_METHODS),
+                                          seed=seed, out=None, resume=False, progress=progress)
+            rows["auto"], hist["auto"] = portfolio_row(arows, aresults)
+        for m in methods:
+            r = {k: v for k, v in rows[m].items() if not k.endswith("_metrics")}
+            per_method[m].append({"seed": seed, **r, "history": hist[m]})
+            histories[m].append(hist[m])
         if diagnostics and seed == 0:
             ev = job["evaluator"]
             diag = {"seed": 0, "at_start": gradient_diagnostics(ev, theta0)}
@@ -139,7 +149,7 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=None,
                    "validate": validate, "test": test, "stress": stress,
                    "stress_factor": stress_factor,
                    **({} if schedule is None else {"schedule": _schedule_config(job["par"])})},
-        "methods": {m: _summarize(per_method[m], METHODS[m]().uses_gradient) for m in methods},
+        "methods": {m: _summarize(per_method[m], _uses_gradient(m)) for m in methods},
         "diagnostics": diag, "wall_seconds": time.time() - t0,
     }
     (out / "compare.json").write_text(json.dumps(summary, indent=1))
@@ -152,6 +162,52 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=None,
         print(f"wrote {out}/compare.json, compare.md, compare.png "
               f"({summary['wall_seconds']:.0f} s)")
     return summary
+
+
+def _uses_gradient(name: str) -> bool:
+    members = AUTO_METHODS if name == "auto" else (name,)
+    return any(METHODS[m]().uses_gradient for m in members)
+
+
+def portfolio_row(rows: dict, results: dict) -> tuple[dict, dict]:
+    """The row and history of a portfolio of methods run one after the other.
+
+    The row is the member with the lowest validation objective (``chosen``), with the
+    members' evaluations, queries and seconds summed; the history is the members'
+    histories end to end (search seconds offset) with the best validation so far.
+    """
+    finite = {k: r for k, r in rows.items() if math.isfinite(r["validation"])}
+    pool = finite or rows
+    best = min(pool, key=lambda k: pool[k]["validation"])
+    row = dict(rows[best], method="auto", chosen=best, members=list(rows))
+    for k in ("evaluations", "queries", "gradient_evaluations", "compile_seconds",
+              "search_seconds", "validation_seconds", "wall_seconds"):
+        row[k] = float(sum(r[k] for r in rows.values()))
+    row["evaluations_per_second"] = (row["evaluations"] / row["search_seconds"]
+                                     if row["search_seconds"] > 0 else None)
+    hist: dict = {}
+    offset, wall, best_val = 0.0, 0.0, math.inf
+    for name in rows:
+        h = results[name].history
+        for k in h:
+            hist.setdefault(k, [])
+        for i in range(len(h.get("seconds", []))):
+            for k, v in h.items():
+                if k == "seconds":
+                    v = v[i] + offset
+                elif k == "wall":
+                    v = v[i] + wall
+                elif k == "best_validation":
+                    x = v[i]
+                    if x is not None and math.isfinite(x):
+                        best_val = min(best_val, x)
+                    v = best_val if math.isfinite(best_val) else x
+                else:
+                    v = v[i]
+                hist[k].append(v)
+        offset += rows[name]["search_seconds"]
+        wall += rows[name]["wall_seconds"]
+    return row, hist
 
 
 def _markdown(s: dict) -> str:
