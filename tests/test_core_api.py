@@ -237,13 +237,13 @@ def test_gains_json_roundtrip_and_malformed_files(tmp_path):
 
 @pytest.mark.parametrize("form", ["paper", "christoffel"])
 def test_arm_fused_terms_equal_the_separate_functions(form):
-    """The arm's fused ``terms``/``accel`` (one sincos per evaluation) against the
+    """The arm's fused ``terms`` (three trigonometric calls instead of four) against the
     separate mass, Coriolis, damping and gravity functions and a NumPy solve."""
     from vntsmc_jax.plants import PAPER_TRUE_PARAMS
 
     arm = two_link_arm(form)
     mech = arm.mechanical
-    assert mech.terms is not None and mech.accel is not None
+    assert mech.terms is not None
     rng = np.random.default_rng(3)
     params = PAPER_TRUE_PARAMS._replace(damping=jnp.asarray([0.3, 0.7]))
     for _ in range(5):
@@ -253,8 +253,9 @@ def test_arm_fused_terms_equal_the_separate_functions(form):
         want_bias = C @ v + mech.damping(params) @ v + mech.gravity(params, q)
         np.testing.assert_allclose(M, mech.mass(params, q), rtol=1e-15)
         np.testing.assert_allclose(bias, want_bias, rtol=1e-14, atol=1e-14)
+        # the plant's acceleration, through terms and the 2x2 solve, against NumPy
         M_np = np.asarray(mech.mass(params, q))
         rhs = np.asarray(tau - (mech.coriolis(params, q, dq) @ dq + mech.damping(params) @ dq
                                 + mech.gravity(params, q)))
-        np.testing.assert_allclose(mech.accel(params, q, dq, tau), np.linalg.solve(M_np, rhs),
+        np.testing.assert_allclose(arm.x2_dot(params, q, dq, tau), np.linalg.solve(M_np, rhs),
                                    rtol=1e-13, atol=1e-13)

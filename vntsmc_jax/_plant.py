@@ -59,9 +59,6 @@ class Mechanical(NamedTuple):
     #: shares work between the four (the arm: one ``sincos`` of all its angles instead of
     #: four); ``None``: :meth:`mass` and :meth:`bias` separately.
     terms: Callable[..., tuple[Array, Array]] | None = None
-    #: Optional fused ``accel(params, q, dq, τ) -> M⁻¹(τ - C q' - D q' - g)`` (the plant's
-    #: ``x2'``); ``None``: :meth:`mass_and_bias` then :attr:`solve`.
-    accel: Callable[..., Array] | None = None
 
     def bias(self, params: Params, q: Array, dq: Array, v: Array) -> Array:
         """``C(q, q') v + D v + g(q)``: (n,)."""
@@ -111,8 +108,6 @@ class Plant(NamedTuple):
         """``x2' = f2 + G u`` (n,); ``u`` already includes any disturbance."""
         mech = self.mechanical
         if mech is not None:
-            if mech.accel is not None:
-                return mech.accel(params, x1, x2, u)
             M, bias = mech.mass_and_bias(params, x1, x2, x2)
             return mech.solve(M, u - bias)
         return self.f2(params, x1, x2) + self.G(params, x1, x2) @ u

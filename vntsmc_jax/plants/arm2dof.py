@@ -86,20 +86,22 @@ def _coriolis_fn(form: str):
     return coriolis
 
 
-def _fused_fns(form: str):
-    """``terms(params, q, dq, v) -> (M, C v + D v + g)`` and ``accel(params, q, dq, τ) -> q''``.
+def _terms_fn(form: str):
+    """``terms(params, q, dq, v) -> (M, C v + D v + g)`` in one function.
 
-    The same arithmetic as :func:`mass_matrix`, :func:`gravity`, the Coriolis matrix,
-    :func:`damping` and :func:`solve2` (checked against them in the tests), written on
-    scalars with one ``sincos`` of ``(q1, q2, q1 + q2)`` instead of four calls: the scan
-    body of a rollout gets about a third smaller, so it traces, compiles and
-    differentiates faster.
+    The same arithmetic as :func:`mass_matrix`, :func:`gravity`, the Coriolis matrix and
+    :func:`damping` (checked against them in the tests), written on scalars with three
+    trigonometric evaluations instead of four calls and no matrix for ``C`` or ``D``: a
+    smaller scan body, which traces, compiles and differentiates faster.  (A fused
+    ``q''`` with the 2×2 solve inlined measured 1.8× slower in the forward pass on CPU,
+    XLA fusing it worse; the plant keeps :func:`solve2` on ``M``.)
     """
 
     def scalars(params: ArmParams, q: Array, dq: Array, v: Array):
         q1, q2 = q[0], q[1]
-        s, c = _sincos(jnp.stack([q1, q2, q1 + q2]))
-        s1, s2, s12, c2 = s[0], s[1], s[2], c[1]
+        s1 = _sin(q1)
+        s2, c2 = _sincos(q2)
+        s12 = _sin(q1 + q2)
         k1, k2, k3, k4, k5 = params.k1, params.k2, params.k3, params.k4, params.k5
         m11, m12, m22 = k1 + 2.0 * k2 * c2, k3 + k2 * c2, k3 + 0.0 * c2
         dq1, dq2, v1, v2 = dq[0], dq[1], v[0], v[1]
@@ -115,13 +117,7 @@ def _fused_fns(form: str):
         M = jnp.stack([jnp.stack([m11, m12]), jnp.stack([m12, m22])])
         return M, jnp.stack([b1, b2])
 
-    def accel(params: ArmParams, q: Array, dq: Array, tau: Array):
-        m11, m12, m22, b1, b2 = scalars(params, q, dq, dq)
-        r1, r2 = tau[0] - b1, tau[1] - b2
-        det = m11 * m22 - m12 * m12
-        return jnp.stack([(m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det])
-
-    return terms, accel
+    return terms
 
 
 def damping(params: ArmParams) -> Array:
@@ -156,9 +152,8 @@ def two_link_arm(coriolis: str = "paper") -> Plant:
     2
     """
     cor = _coriolis_fn(coriolis)
-    terms, accel = _fused_fns(coriolis)
     mech = Mechanical(mass=mass_matrix, coriolis=cor, gravity=gravity, damping=damping, solve=solve2,
-                      terms=terms, accel=accel)
+                      terms=_terms_fn(coriolis))
 
     def f1(params, x1, x2):
         del params, x1
