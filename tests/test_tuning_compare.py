@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from tuning.compare import portfolio_row, run_compare
-from tuning.run import AUTO_METHODS
+from tuning.run import AUTO_METHODS, AUTO_SCHEDULE_METHODS, resolve_methods
 
 
 def _row(validation, evaluations, seconds):
@@ -54,5 +54,11 @@ def test_compare_writes_the_documented_keys(tmp_path):
             assert key in run, (name, key)
     assert on_disk["methods"]["auto"]["runs"][0]["chosen"] in AUTO_METHODS
     assert s["config"]["methods"] == ["random", "auto"]
+    assert s["config"]["auto"] == list(AUTO_METHODS)
     assert (tmp_path / "cmp" / "compare.md").read_text().count("| auto |") == 2
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 0
+
+
+def test_auto_depends_on_the_problem():
+    assert resolve_methods("auto") == AUTO_METHODS
+    assert resolve_methods("auto", scheduled=True) == AUTO_SCHEDULE_METHODS

@@ -35,7 +35,7 @@ import numpy as np
 from .estimators import cosine, first_order_mean, zeroth_order
 from .methods import METHODS
 from .report import plot_progress
-from .run import AUTO_METHODS, _schedule_config, run_methods, setup, widen
+from .run import _schedule_config, resolve_methods, run_methods, setup, widen
 
 __all__ = ["DEFAULT_COMPARE_BUDGET", "DEFAULT_COMPARE_METHODS", "SCHEDULE_COMPARE_METHODS",
            "gradient_diagnostics", "run_compare"]
@@ -111,6 +111,7 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=None,
         raise ValueError("--seeds must be >= 1 and --budget-seconds > 0")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    auto = resolve_methods("auto", scheduled=schedule is not None)
     per_method: dict = {m: [] for m in methods}
     histories: dict = {m: [] for m in methods}
     diag = {}
@@ -128,10 +129,8 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=None,
         hist = {m: results[m].history for m in single}
         if "auto" in methods:  # what `vntsmc tune --method auto` does with the same budget
             if progress:
-                print(f"auto = {', '.join(AUTO_METHODS)}, sharing {budget_seconds:g} s",
-                      flush=True)
-            arows, aresults = run_methods(job, AUTO_METHODS, theta0,
-                                          budget=budget_seconds / len(AUTO_METHODS),
+                print(f"auto = {', '.join(auto)}, sharing {budget_seconds:g} s", flush=True)
+            arows, aresults = run_methods(job, auto, theta0, budget=budget_seconds / len(auto),
                                           seed=seed, out=None, resume=False, progress=progress)
             rows["auto"], hist["auto"] = portfolio_row(arows, aresults)
         for m in methods:
@@ -147,9 +146,9 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=None,
         "config": {"plant": plant, "controller": controller, "methods": list(methods),
                    "seeds": seeds, "budget_seconds": budget_seconds, "train": train,
                    "validate": validate, "test": test, "stress": stress,
-                   "stress_factor": stress_factor,
+                   "stress_factor": stress_factor, "auto": list(auto),
                    **({} if schedule is None else {"schedule": _schedule_config(job["par"])})},
-        "methods": {m: _summarize(per_method[m], _uses_gradient(m)) for m in methods},
+        "methods": {m: _summarize(per_method[m], _uses_gradient(m, auto)) for m in methods},
         "diagnostics": diag, "wall_seconds": time.time() - t0,
     }
     (out / "compare.json").write_text(json.dumps(summary, indent=1))
@@ -164,8 +163,8 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=None,
     return summary
 
 
-def _uses_gradient(name: str) -> bool:
-    members = AUTO_METHODS if name == "auto" else (name,)
+def _uses_gradient(name: str, auto: tuple) -> bool:
+    members = auto if name == "auto" else (name,)
     return any(METHODS[m]().uses_gradient for m in members)
 
 

@@ -56,14 +56,19 @@ from .report import (
 from .schedule_report import plot_schedules
 from .splits import STRESS_FACTOR, Splits, make_splits
 
-__all__ = ["AUTO_METHODS", "DEFAULT_BUDGET", "default_horizons", "load_config",
+__all__ = ["AUTO_METHODS", "AUTO_SCHEDULE_METHODS", "DEFAULT_BUDGET", "default_horizons", "load_config",
            "resolve_methods", "run_tuning", "uncertainty_of"]
 
 #: Default search budget [s] of ``vntsmc tune``, shared equally by the methods it runs
 #: (compilation, the ς widening, validation, test and figures come on top).
 DEFAULT_BUDGET = 90.0
-#: What ``--method auto`` runs (see the README for the measurement behind the choice).
-AUTO_METHODS = ("random",)
+#: What ``--method auto`` runs on constant gains, sharing the budget, the lowest
+#: validation objective kept (``vntsmc tune-compare --methods random,cmaes,hybrid,auto``
+#: measures it against each method alone; the README gives the figures).
+AUTO_METHODS = ("random", "cmaes")
+#: What ``--method auto`` runs on a gain schedule (``--schedule K``): CMA-ES with gradient
+#: leaps had the lowest median test objective in ``vntsmc tune-compare --schedule 16``.
+AUTO_SCHEDULE_METHODS = ("hybrid",)
 
 _TOP = {"train_horizon", "validate_horizon", "weights", "gradient", "methods", "uncertainty",
         "free", "continuation"}
@@ -151,10 +156,13 @@ def uncertainty_of(cfg: dict, scenario):
     return uncertainty_from_dict(u, scenario)
 
 
-def resolve_methods(method) -> tuple[str, ...]:
-    """``"auto"``, one name, a comma-separated list or a sequence -> method names."""
+def resolve_methods(method, scheduled: bool = False) -> tuple[str, ...]:
+    """``"auto"``, one name, a comma-separated list or a sequence -> method names.
+
+    ``"auto"``: :data:`AUTO_METHODS`, or :data:`AUTO_SCHEDULE_METHODS` when ``scheduled``.
+    """
     if method in (None, "auto"):
-        return AUTO_METHODS
+        return AUTO_SCHEDULE_METHODS if scheduled else AUTO_METHODS
     names = tuple(method.split(",")) if isinstance(method, str) else tuple(method)
     names = tuple(n.strip() for n in names if n.strip())
     bad = [n for n in names if n not in METHODS]
@@ -308,7 +316,8 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
 
     Stages: (0) the boundary layer ς is widened by forward simulations (the paper's
     ς = 0.001 loop chatters and its gradient overflows), the start of every method;
-    (1) each method of ``method`` (``"auto"``: :data:`AUTO_METHODS`) searches for
+    (1) each method of ``method`` (``"auto"``: :data:`AUTO_METHODS`, with a schedule
+    :data:`AUTO_SCHEDULE_METHODS`) searches for
     ``budget_seconds / len(methods)`` seconds (compilation excluded and reported) through
     the one batched evaluator, decisions on the validation set only; (2) every method's
     best gains and the scenario's presets are scored once on the test and stress sets.
@@ -330,7 +339,7 @@ def run_tuning(*, config=None, controller="avntsmc", init="paper", train=16, val
     t_start = time.time()
     cpu_start = time.process_time()
     out = Path(out)
-    methods = resolve_methods(method)
+    methods = resolve_methods(method, scheduled=schedule is not None)
     if resume and not any(out.glob("checkpoint_*.json")):
         raise FileNotFoundError(f"--resume: no checkpoint_<method>.json in {out}")
     if budget_seconds is None or not float(budget_seconds) > 0:
