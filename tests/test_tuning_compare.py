@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from tuning.compare import portfolio_row, run_compare
+from tuning.compare import portfolio_row, rewrite_report, run_compare
 from tuning.run import AUTO_METHODS, AUTO_SCHEDULE_METHODS, resolve_methods
 
 
@@ -57,6 +57,13 @@ def test_compare_writes_the_documented_keys(tmp_path):
     assert s["config"]["auto"] == list(AUTO_METHODS)
     assert (tmp_path / "cmp" / "compare.md").read_text().count("| auto |") == 2
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 0
+    r = on_disk["methods"]["random"]
+    assert r["perturbation_sigma"] == 0.05 and r["worst_perturbation_ratio"] >= 0
+    # --report recomputes the summaries from the runs: the same numbers
+    (tmp_path / "cmp" / "compare.md").unlink()
+    again = rewrite_report(tmp_path / "cmp")
+    assert again["methods"]["random"]["median_test_objective"] == r["median_test_objective"]
+    assert (tmp_path / "cmp" / "compare.md").read_text().count("| auto |") == 2
 
 
 def test_auto_depends_on_the_problem():

@@ -12,6 +12,8 @@ batched evaluator; the test and stress sets are scored once per method at the en
     methods.<name>: {uses_gradient, median_test_objective, test_quartiles [q25, q75],
                      median_stress_objective, test_diverged_total, stress_diverged_total,
                      median_evaluations_per_second, median_compile_seconds,
+                     perturbation_sigma, median_perturbation_ratio,
+                     worst_perturbation_ratio,
                      runs: [{seed, train, validation, test_objective, test_diverged,
                              stress_objective, stress_diverged, evaluations, queries,
                              compile_seconds, search_seconds, wall_seconds, stop,
@@ -38,7 +40,7 @@ from .report import plot_progress
 from .run import _schedule_config, resolve_methods, run_methods, setup, widen
 
 __all__ = ["DEFAULT_COMPARE_BUDGET", "DEFAULT_COMPARE_METHODS", "SCHEDULE_COMPARE_METHODS",
-           "gradient_diagnostics", "run_compare"]
+           "gradient_diagnostics", "portfolio_row", "rewrite_report", "run_compare"]
 
 #: Search seconds per method and seed of the default comparison (5 seeds x 7 methods
 #: fit in about 20 minutes on 2 CPU cores with compilation and scoring).
@@ -80,7 +82,16 @@ def _summarize(runs: list[dict], uses_gradient: bool) -> dict:
         return float(np.median(v)) if v else None
 
     tests = [r["test_objective"] for r in runs]
-    return {"uses_gradient": uses_gradient, "median_test_objective": med("test_objective"),
+    # Flatness: training objective under σ = 0.05 log-gain perturbations over its value at
+    # the method's best point (median over perturbations, then over seeds; worst of all).
+    pert = [r["perturbation"] for r in runs if r.get("perturbation")
+            and r["perturbation"]["at_point"] > 0]
+    flat = {"perturbation_sigma": pert[0]["sigma"] if pert else None,
+            "median_perturbation_ratio": (float(np.median([x["median"] / x["at_point"]
+                                                           for x in pert])) if pert else None),
+            "worst_perturbation_ratio": (float(max(x["worst"] / x["at_point"] for x in pert))
+                                         if pert else None)}
+    return {"uses_gradient": uses_gradient, **flat, "median_test_objective": med("test_objective"),
             "test_quartiles": [float(np.percentile(tests, 25)), float(np.percentile(tests, 75))],
             "median_stress_objective": med("stress_objective"),
             "median_validation_objective": med("validation"),
@@ -163,6 +174,26 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=None,
     return summary
 
 
+def _ratio(r: dict) -> str:
+    if r.get("median_perturbation_ratio") is None:
+        return "-"
+    return f"{r['median_perturbation_ratio']:.3g} ({r['worst_perturbation_ratio']:.3g})"
+
+
+def rewrite_report(folder) -> dict:
+    """Recompute the per-method summaries of ``folder/compare.json`` from its runs and
+    rewrite ``compare.json`` and ``compare.md`` (``vntsmc tune-compare --report DIR``)."""
+    folder = Path(folder)
+    s = json.loads((folder / "compare.json").read_text())
+    auto = tuple(s["config"].get("auto", resolve_methods(
+        "auto", scheduled=s["config"].get("schedule") is not None)))
+    s["methods"] = {m: _summarize(r["runs"], _uses_gradient(m, auto))
+                    for m, r in s["methods"].items()}
+    (folder / "compare.json").write_text(json.dumps(s, indent=1))
+    (folder / "compare.md").write_text(_markdown(s))
+    return s
+
+
 def _uses_gradient(name: str, auto: tuple) -> bool:
     members = auto if name == "auto" else (name,)
     return any(METHODS[m]().uses_gradient for m in members)
@@ -220,7 +251,8 @@ def _markdown(s: dict) -> str:
          f"validation, {c['test']} test, {c['stress']} stress realizations (spreads x"
          f"{c['stress_factor']:g}). Test objective: lower is better.", "",
          "| method | gradient | median test | test q25-q75 | median stress | test diverged | "
-         "stress diverged | evaluations/s | compile [s] |", "|---|---|---|---|---|---|---|---|---|"]
+         "stress diverged | evaluations/s | compile [s] | perturbed / at point (worst) |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
     for m, r in s["methods"].items():
         q = r["test_quartiles"]
         eps = r["median_evaluations_per_second"]
@@ -228,7 +260,7 @@ def _markdown(s: dict) -> str:
                  f"{r['median_test_objective']:.4g} | {q[0]:.4g}-{q[1]:.4g} | "
                  f"{r['median_stress_objective']:.4g} | {r['test_diverged_total']} | "
                  f"{r['stress_diverged_total']} | {'-' if eps is None else f'{eps:.1f}'} | "
-                 f"{r['median_compile_seconds']:.1f} |")
+                 f"{r['median_compile_seconds']:.1f} | {_ratio(r)} |")
     L += ["", "Per seed (test objective):", "", "| method | " + " | ".join(
         f"seed {i}" for i in range(c["seeds"])) + " |", "|---|" + "---|" * c["seeds"]]
     for m, r in s["methods"].items():

@@ -25,11 +25,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-diagnostics", action="store_true",
                    help="skip the gradient-estimator cosines (one extra compile)")
     p.add_argument("--out", default="results/tune-compare")
+    p.add_argument("--report", metavar="DIR", default=None,
+                   help="run nothing: recompute the summaries of DIR/compare.json from its runs "
+                        "and rewrite DIR/compare.json and compare.md")
     add_schedule_arguments(p)
 
 
 def run(args) -> int:
-    from tuning.compare import run_compare
+    from tuning.compare import rewrite_report, run_compare
+
+    if args.report is not None:
+        from pathlib import Path
+
+        if not (Path(args.report) / "compare.json").exists():
+            raise FileNotFoundError(f"--report: no compare.json in {args.report}")
+        rewrite_report(args.report)
+        print(f"rewrote {args.report}/compare.json and compare.md")
+        return 0
 
     methods = (tuple(m.strip() for m in args.methods.split(",") if m.strip())
                if args.methods else None)
