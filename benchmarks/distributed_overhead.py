@@ -8,8 +8,15 @@ joined by ``jax.distributed`` over loopback (gloo collectives).  Each timed pass
 simulates them, and the metrics are gathered.  Prints one JSON object with both
 throughputs (realization-steps per second) and their ratio (two processes / one process).
 
+A shared or virtual machine's speed drifts by tens of percent from minute to minute, more
+than the overhead measured, so ``--rounds R`` (default 3) alternates the two set-ups R
+times (one, two, two, one, ...); ``ratio`` is the best two-process pass over the best
+one-process pass, and ``round_ratios`` the ratio of each round.  ``--pin`` binds each of the
+two processes to its own core (``os.sched_setaffinity``), as an MPI or SLURM launcher
+binds ranks; the one-process run is never pinned.
+
     python benchmarks/distributed_overhead.py                       # full size
-    python benchmarks/distributed_overhead.py --batch 64 --horizon 0.2 --repeats 1  # quick
+    python benchmarks/distributed_overhead.py --batch 64 --horizon 0.2 --repeats 1 --rounds 1
 """
 
 from __future__ import annotations
@@ -28,6 +35,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 def worker(args) -> None:
     """One process of a measurement: compile, then time ``repeats`` passes over the batch."""
     sys.path.insert(0, os.path.dirname(HERE))
+    if args.pin_core is not None:
+        os.sched_setaffinity(0, {args.pin_core})
     if args.coordinator:
         from vntsmc_cli.join import join
 
@@ -86,13 +95,16 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _measure(argv: list[str], processes: int, devices: int, timeout: float) -> dict:
+def _measure(argv: list[str], processes: int, devices: int, timeout: float,
+             pin: bool = False) -> dict:
     base = [sys.executable, os.path.abspath(__file__), "--worker", *argv]
     if processes == 1:
         cmds = [base]
     else:
         coord = f"127.0.0.1:{_free_port()}"
+        cores = sorted(os.sched_getaffinity(0))
         cmds = [base + ["--coordinator", coord, "--process-id", str(i)]
+                + (["--pin-core", str(cores[i % len(cores)])] if pin else [])
                 for i in range(processes)]
     procs = [subprocess.Popen(c, env=_env(devices), stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for c in cmds]
@@ -120,6 +132,11 @@ def main() -> None:
     p.add_argument("--horizon", type=float, default=4.0)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--timeout", type=float, default=3600.0, help="seconds per measurement")
+    p.add_argument("--rounds", type=int, default=3,
+                   help="alternate the two set-ups this many times (default 3)")
+    p.add_argument("--pin", action="store_true",
+                   help="bind each of the two processes to its own core")
+    p.add_argument("--pin-core", type=int, default=None, help=argparse.SUPPRESS)
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--coordinator", help=argparse.SUPPRESS)
     p.add_argument("--process-id", type=int, default=0, help=argparse.SUPPRESS)
@@ -130,11 +147,23 @@ def main() -> None:
     argv = ["--plant", args.plant, "--controller", args.controller, "--batch", str(args.batch),
             "--chunk", str(args.chunk), "--horizon", str(args.horizon),
             "--repeats", str(args.repeats)]
-    one = _measure(argv, processes=1, devices=2, timeout=args.timeout)
-    two = _measure(argv, processes=2, devices=1, timeout=args.timeout)
+    ones, twos = [], []
+    for r in range(max(1, args.rounds)):
+        order = ("one", "two") if r % 2 == 0 else ("two", "one")
+        for which in order:
+            if which == "one":
+                ones.append(_measure(argv, processes=1, devices=2, timeout=args.timeout))
+            else:
+                twos.append(_measure(argv, processes=2, devices=1, timeout=args.timeout,
+                                     pin=args.pin))
+    rate = "realization_steps_per_s"
+    best_one, best_two = max(ones, key=lambda x: x[rate]), max(twos, key=lambda x: x[rate])
     print(json.dumps({
-        "one_process_two_devices": one, "two_processes_one_device": two,
-        "ratio": two["realization_steps_per_s"] / one["realization_steps_per_s"]}, indent=1))
+        "one_process_two_devices": best_one, "two_processes_one_device": best_two,
+        "pinned": args.pin, "rounds": len(ones),
+        "one_process_rates": [x[rate] for x in ones], "two_process_rates": [x[rate] for x in twos],
+        "round_ratios": [t[rate] / o[rate] for o, t in zip(ones, twos, strict=True)],
+        "ratio": best_two[rate] / best_one[rate]}, indent=1))
 
 
 if __name__ == "__main__":

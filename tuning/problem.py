@@ -43,12 +43,12 @@ def take(batch: Realizations, idx) -> Realizations:
 class GradientOptions(NamedTuple):
     """How gradients are made usable (module docs of :mod:`tuning.objective`).
 
-    The defaults give the exact gradient of the simulated objective.  The surrogates are
-    options, not defaults, because they were measured to mislead the tuner here: at the
-    widened paper gains (ς × 243, 8 training realizations, 2 s) the straight-through
-    saturation gradient has the wrong sign on 6 of 10 gains (relative error 0.1-2 against
-    central differences), while the exact gradient agrees to 3e-3 or better;
-    ``grad_eps = 1e-3`` alone costs 0.3-7 %.
+    The defaults give the exact gradient of the simulated objective (checked against
+    central differences by :func:`tuning.gradcheck.gradient_check`, which any surrogate
+    can be checked with the same way).  The surrogates change the gradient, not the
+    simulation: a straight-through saturation gradient or ``grad_eps > 0`` is no longer
+    the derivative of the objective the methods are scored on, so they are options, off
+    by default.
     """
 
     truncate: int = 0  # samples per truncated-BPTT window (0: full gradient, the default)

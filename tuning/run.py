@@ -56,8 +56,8 @@ from .report import (
 from .schedule_report import plot_schedules
 from .splits import STRESS_FACTOR, Splits, make_splits
 
-__all__ = ["AUTO_METHODS", "AUTO_SCHEDULE_METHODS", "DEFAULT_BUDGET", "default_horizons", "load_config",
-           "resolve_methods", "run_tuning", "uncertainty_of"]
+__all__ = ["AUTO_METHODS", "AUTO_SCHEDULE_METHODS", "DEFAULT_BUDGET", "default_horizons",
+           "load_config", "resolve_methods", "run_tuning", "uncertainty_of"]
 
 #: Default search budget [s] of ``vntsmc tune``, shared equally by the methods it runs
 #: (compilation, the ς widening, validation, test and figures come on top).

@@ -152,8 +152,8 @@ def two_link_arm(coriolis: str = "paper") -> Plant:
     2
     """
     cor = _coriolis_fn(coriolis)
-    mech = Mechanical(mass=mass_matrix, coriolis=cor, gravity=gravity, damping=damping, solve=solve2,
-                      terms=_terms_fn(coriolis))
+    mech = Mechanical(mass=mass_matrix, coriolis=cor, gravity=gravity, damping=damping,
+                      solve=solve2, terms=_terms_fn(coriolis))
 
     def f1(params, x1, x2):
         del params, x1
