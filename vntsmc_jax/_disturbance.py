@@ -15,7 +15,7 @@ Array = jax.Array
 
 
 def sampled(period: float):
-    """A disturbance given as samples ``signal (K, n)`` at ``t = j · period``, linearly interpolated.
+    """A disturbance sampled as ``signal (K, n)`` at ``t = j · period``, linearly interpolated.
 
     The returned function takes the signal as its params; it is held at its
     last value past the end.

@@ -169,7 +169,8 @@ class ClosedLoop:
         if saturation is not None:
             sat = np.broadcast_to(np.asarray(saturation, dtype=float), (n,))
             if sat.shape != (n,) or not np.all(sat > 0):
-                raise ValueError(f"saturation must be positive, scalar or ({n},), got {saturation!r}")
+                raise ValueError(
+                    f"saturation must be positive, scalar or ({n},), got {saturation!r}")
             saturation = tuple(float(v) for v in sat)
         self.plant = plant
         self.controller = controller
@@ -274,8 +275,8 @@ class ClosedLoop:
             check_scheduled_inputs(self.controller, gains, want)
         elif not isinstance(gains, want):
             raise GainsError(
-                f"controller {self.controller.name!r} needs {want.__name__}, got {type(gains).__name__}"
-            )
+                f"controller {self.controller.name!r} needs {want.__name__}, "
+                f"got {type(gains).__name__}")
         validate_gains(gains, self.plant.n)
         if not (isinstance(x0, tuple) and len(x0) == 2):
             raise ValueError("x0 must be a pair (x1, x2)")
