@@ -62,10 +62,11 @@ __all__ = ["AUTO_METHODS", "AUTO_SCHEDULE_METHODS", "DEFAULT_BUDGET", "default_h
 #: Default search budget [s] of ``vntsmc tune``, shared equally by the methods it runs
 #: (compilation, the ς widening, validation, test and figures come on top).
 DEFAULT_BUDGET = 90.0
-#: What ``--method auto`` runs on constant gains, sharing the budget, the lowest
-#: validation objective kept (``vntsmc tune-compare --methods random,cmaes,hybrid,auto``
-#: measures it against each method alone; the README gives the figures).
-AUTO_METHODS = ("random", "cmaes")
+#: What ``--method auto`` runs on constant gains (the methods share the budget and the
+#: lowest validation objective is kept): random search alone, the best single method on
+#: the most seeds in ``vntsmc tune-compare``; a random search + CMA-ES portfolio had a
+#: lower median but matched the best single method on fewer seeds (README).
+AUTO_METHODS = ("random",)
 #: What ``--method auto`` runs on a gain schedule (``--schedule K``): CMA-ES with gradient
 #: leaps had the lowest median test objective in ``vntsmc tune-compare --schedule 16``.
 AUTO_SCHEDULE_METHODS = ("hybrid",)
