@@ -20,11 +20,12 @@ import pytest
 
 #: Keys of every result (``grad_*``, ``value_and_grad_s`` only without ``--no-grad``).
 KEYS = {"batch", "steps", "dtype", "devices", "compile_s", "compile_warm_s",
-        "compile_warm_from_cache", "forward_s", "forward_realization_steps_per_s",
+        "compile_warm_from_cache", "compile_warm_trace_s", "forward_s",
+        "forward_realization_steps_per_s",
         "numpy_realization_steps_per_s", "speedup_vs_numpy", "forward_peak_bytes",
         "metrics_dtype", "recompiled", "loss"}
 GRAD_KEYS = {"grad_compile_s", "grad_compile_warm_s", "grad_compile_warm_from_cache",
-             "value_and_grad_s", "grad_over_forward", "grad_peak_bytes"}
+             "grad_compile_warm_trace_s", "value_and_grad_s", "grad_over_forward", "grad_peak_bytes"}
 HORIZON = "0.05"
 FLOAT32_RTOL = 2e-5
 
@@ -68,6 +69,7 @@ def test_bench_float32_end_to_end(tmp_path, float64_two_devices):
     assert r["grad_compile_warm_from_cache"] and r["grad_peak_bytes"] > 0
     # the warm compile loads the executable instead of compiling it again
     assert r["grad_compile_warm_s"] < r["grad_compile_s"]
+    assert 0 < r["grad_compile_warm_trace_s"] < r["grad_compile_warm_s"]
     (ref,) = [x for x in float64_two_devices if x["batch"] == 2]
     assert r["loss"] == pytest.approx(ref["loss"], rel=FLOAT32_RTOL)
     assert r["loss"] != ref["loss"]  # really computed in float32

@@ -89,7 +89,8 @@ def run(args) -> int:
                 line += (f", value_and_grad {r['value_and_grad_s']:.2f} s "
                          f"({r['grad_over_forward']:.2f}x), grad peak {mb:.0f} MiB, grad "
                          f"compile {r['grad_compile_s']:.1f} s (warm "
-                         f"{r['grad_compile_warm_s']:.1f} s)")
+                         f"{r['grad_compile_warm_s']:.1f} s, "
+                         f"{r['grad_compile_warm_trace_s']:.1f} s of it tracing)")
             print(line)
     print(f"wrote {out / 'bench.json'}", file=sys.stderr)
     return 0

@@ -10,7 +10,9 @@ For each batch size:
   and lowered again and its executable is loaded from that persistent cache (what a second
   ``vntsmc study`` or ``vntsmc tune`` in the same configuration pays).
   ``compile_warm_from_cache`` / ``grad_compile_warm_from_cache`` say whether the warm
-  compile was indeed a persistent-cache hit (``jax.monitoring`` events);
+  compile was indeed a persistent-cache hit (``jax.monitoring`` events), and
+  ``compile_warm_trace_s`` / ``grad_compile_warm_trace_s`` how much of the warm time is
+  JAX's Python tracing;
 * the forward time of :func:`~vntsmc_jax.batch_metrics` (best of ``repeats``, after
   compilation), realization-steps per second, the same study by a plain NumPy loop (one
   realization at a time, :func:`numpy_rollout`) and the ratio ``speedup_vs_numpy``;
@@ -189,19 +191,22 @@ class _CacheHits:
 
 
 def _cold_and_warm(jitted, *args):
-    """``(compiled, cold_s, warm_s, warm_from_cache)`` of ``jitted.lower(*args).compile()``:
-    first against an empty persistent cache, then after :func:`jax.clear_caches`."""
+    """``(compiled, cold_s, warm_s, warm_from_cache, warm_trace_s)`` of
+    ``jitted.trace(*args).lower().compile()``: first against an empty persistent cache,
+    then after :func:`jax.clear_caches` (``warm_trace_s``: the tracing part of ``warm_s``)."""
     with _fresh_persistent_cache():
         jax.clear_caches()
         t = time.perf_counter()
-        compiled = jitted.lower(*args).compile()
+        compiled = jitted.trace(*args).lower().compile()
         cold = time.perf_counter() - t
         jax.clear_caches()
         with _CacheHits() as hits:
             t = time.perf_counter()
-            jitted.lower(*args).compile()
+            traced = jitted.trace(*args)
+            trace = time.perf_counter() - t
+            traced.lower().compile()
             warm = time.perf_counter() - t
-    return compiled, cold, warm, hits.count > 0
+    return compiled, cold, warm, hits.count > 0, trace
 
 
 def run_benchmark(batches=(1, 64, 1024), horizon: float = 4.0, dtype: str = "float64",
@@ -279,13 +284,14 @@ def run_benchmark(batches=(1, 64, 1024), horizon: float = 4.0, dtype: str = "flo
     for batch in batches:
         real, num_valid = shard_batch(cast(sample_realizations(unc, jax.random.key(1), batch, sc)))
         num_valid = jnp.asarray(num_valid, jnp.int32)
-        compiled, compile_s, compile_warm_s, warm_hit = _cold_and_warm(fwd, g, real)
+        compiled, compile_s, compile_warm_s, warm_hit, trace_s = _cold_and_warm(fwd, g, real)
         forward_s = _best(lambda c=compiled, r=real: c(g, r), repeats)
         metrics = compiled(g, real)
         rate = batch * steps / forward_s
         res = {"batch": batch, "steps": steps, "dtype": dtype, "devices": len(jax.devices()),
                "compile_s": compile_s, "compile_warm_s": compile_warm_s,
-               "compile_warm_from_cache": warm_hit, "forward_s": forward_s,
+               "compile_warm_from_cache": warm_hit, "compile_warm_trace_s": trace_s,
+               "forward_s": forward_s,
                "forward_realization_steps_per_s": rate,
                "numpy_realization_steps_per_s": numpy_rate,
                "speedup_vs_numpy": rate / numpy_rate,
@@ -300,8 +306,9 @@ def run_benchmark(batches=(1, 64, 1024), horizon: float = 4.0, dtype: str = "flo
         jax.block_until_ready(fwd(jax.tree.map(lambda v: v * 1.01, g), real2))
         res["recompiled"] = traces["forward"] > before
         if grad:
-            cg, cold, warm, hit = _cold_and_warm(vg, g, real, num_valid)
+            cg, cold, warm, hit, trace = _cold_and_warm(vg, g, real, num_valid)
             res["grad_compile_s"], res["grad_compile_warm_s"] = cold, warm
+            res["grad_compile_warm_trace_s"] = trace
             res["grad_compile_warm_from_cache"] = hit
             res["value_and_grad_s"] = _best(lambda c=cg, r=real: c(g, r, num_valid), repeats)
             res["grad_over_forward"] = res["value_and_grad_s"] / forward_s
