@@ -40,11 +40,13 @@ def test_compare_writes_the_documented_keys(tmp_path):
     cfg = tmp_path / "tiny.json"
     cfg.write_text(json.dumps({"train_horizon": 0.05, "validate_horizon": 0.05,
                                "weights": {"settle_time": 0.0}}))
-    s = run_compare(methods=("random", "auto"), seeds=1, budget_seconds=1.5, train=4,
+    s = run_compare(methods=("random", "auto", "random+cmaes"), seeds=1, budget_seconds=0.6, train=4,
                     validate=4, test=4, stress=4, config=str(cfg), out=tmp_path / "cmp",
                     diagnostics=False, progress=False)
     on_disk = json.loads((tmp_path / "cmp" / "compare.json").read_text())
-    assert on_disk["methods"].keys() == {"random", "auto"}
+    assert on_disk["methods"].keys() == {"random", "auto", "random+cmaes"}
+    both = on_disk["methods"]["random+cmaes"]["runs"][0]
+    assert both["members"] == ["random", "cmaes"] and both["chosen"] in both["members"]
     for name, m in on_disk["methods"].items():
         assert isinstance(m["uses_gradient"], bool)
         assert np.isfinite(m["median_test_objective"])
@@ -53,7 +55,7 @@ def test_compare_writes_the_documented_keys(tmp_path):
                     "evaluations", "compile_seconds", "search_seconds"):
             assert key in run, (name, key)
     assert on_disk["methods"]["auto"]["runs"][0]["chosen"] in AUTO_METHODS
-    assert s["config"]["methods"] == ["random", "auto"]
+    assert s["config"]["methods"] == ["random", "auto", "random+cmaes"]
     assert s["config"]["auto"] == list(AUTO_METHODS)
     assert (tmp_path / "cmp" / "compare.md").read_text().count("| auto |") == 2
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 0

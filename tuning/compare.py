@@ -115,14 +115,15 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=None,
     if methods is None:
         methods = DEFAULT_COMPARE_METHODS if schedule is None else SCHEDULE_COMPARE_METHODS
     methods = tuple(methods)
-    bad = [m for m in methods if m not in METHODS and m != "auto"]
+    auto = resolve_methods("auto", scheduled=schedule is not None)
+    bad = [m for m in methods if any(x not in METHODS for x in _members(m, auto))]
     if bad:
-        raise ValueError(f"unknown method(s) {bad}; choose from auto, {', '.join(METHODS)}")
+        raise ValueError(f"unknown method(s) {bad}; choose from auto, {', '.join(METHODS)}, "
+                         "or a portfolio such as random+cmaes")
     if seeds < 1 or not budget_seconds > 0:
         raise ValueError("--seeds must be >= 1 and --budget-seconds > 0")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    auto = resolve_methods("auto", scheduled=schedule is not None)
     per_method: dict = {m: [] for m in methods}
     histories: dict = {m: [] for m in methods}
     diag = {}
@@ -134,16 +135,20 @@ def run_compare(*, plant="arm", controller="avntsmc", methods=None,
                     stress_factor=stress_factor, schedule=schedule)
         (out / f"seed{seed}").mkdir(exist_ok=True)
         theta0, _, _ = widen(job, out=out / f"seed{seed}", resume=False, progress=progress)
-        single = tuple(m for m in methods if m != "auto")
+        single = tuple(m for m in methods if m in METHODS)
         rows, results = run_methods(job, single, theta0, budget=budget_seconds, seed=seed,
                                     out=None, resume=False, progress=progress)
         hist = {m: results[m].history for m in single}
-        if "auto" in methods:  # what `vntsmc tune --method auto` does with the same budget
+        for m in methods:  # portfolios: what `vntsmc tune --method a,b` does with the budget
+            if m in METHODS:
+                continue
+            members = _members(m, auto)
             if progress:
-                print(f"auto = {', '.join(auto)}, sharing {budget_seconds:g} s", flush=True)
-            arows, aresults = run_methods(job, auto, theta0, budget=budget_seconds / len(auto),
-                                          seed=seed, out=None, resume=False, progress=progress)
-            rows["auto"], hist["auto"] = portfolio_row(arows, aresults)
+                print(f"{m} = {', '.join(members)}, sharing {budget_seconds:g} s", flush=True)
+            arows, aresults = run_methods(job, members, theta0,
+                                          budget=budget_seconds / len(members), seed=seed,
+                                          out=None, resume=False, progress=progress)
+            rows[m], hist[m] = portfolio_row(arows, aresults, name=m)
         for m in methods:
             r = {k: v for k, v in rows[m].items() if not k.endswith("_metrics")}
             per_method[m].append({"seed": seed, **r, "history": hist[m]})
@@ -194,12 +199,18 @@ def rewrite_report(folder) -> dict:
     return s
 
 
+def _members(name: str, auto: tuple) -> tuple:
+    """The methods behind a comparison entry: ``auto``, ``a+b`` (a portfolio) or one."""
+    if name == "auto":
+        return tuple(auto)
+    return tuple(x.strip() for x in name.split("+") if x.strip())
+
+
 def _uses_gradient(name: str, auto: tuple) -> bool:
-    members = auto if name == "auto" else (name,)
-    return any(METHODS[m]().uses_gradient for m in members)
+    return any(METHODS[m]().uses_gradient for m in _members(name, auto))
 
 
-def portfolio_row(rows: dict, results: dict) -> tuple[dict, dict]:
+def portfolio_row(rows: dict, results: dict, name: str = "auto") -> tuple[dict, dict]:
     """The row and history of a portfolio of methods run one after the other.
 
     The row is the member with the lowest validation objective (``chosen``), with the
@@ -209,7 +220,7 @@ def portfolio_row(rows: dict, results: dict) -> tuple[dict, dict]:
     finite = {k: r for k, r in rows.items() if math.isfinite(r["validation"])}
     pool = finite or rows
     best = min(pool, key=lambda k: pool[k]["validation"])
-    row = dict(rows[best], method="auto", chosen=best, members=list(rows))
+    row = dict(rows[best], method=name, chosen=best, members=list(rows))
     for k in ("evaluations", "queries", "gradient_evaluations", "compile_seconds",
               "search_seconds", "validation_seconds", "wall_seconds"):
         row[k] = float(sum(r[k] for r in rows.values()))

@@ -13,7 +13,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--methods", default=None,
                    help="comma-separated (default: random,cmaes,gradient,smoothed,alpha,hybrid; "
                         "with --schedule also sep-cmaes); 'auto' is what `vntsmc tune` runs by "
-                        "default: its methods sharing the budget, the lowest validation kept")
+                        "default, and 'a+b' a portfolio: its methods sharing the budget, the "
+                        "lowest validation kept")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--budget-seconds", type=float, default=20.0,
                    help="search seconds per method and seed (compilation excluded); default 20")
