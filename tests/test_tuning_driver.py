@@ -89,12 +89,13 @@ def _same_run(a, b):
 
 @pytest.mark.parametrize("name", sorted(METHODS))
 def test_budget_respected_and_compile_time_excluded(name):
-    """Evaluation stops at the budget (the last query completes); each (K, grad) shape is
-    compiled once, before its first query, and its time is reported, not budgeted."""
+    """Evaluation stops at the budget (no query starts with less than half of it left, a
+    started one completes); each (K, grad) shape is compiled once, before its first query,
+    and its time is reported, not budgeted."""
     ev = Fake(sleep=0.004, compile_sleep=0.03)
     r = run_method(METHODS[name](), ev, THETA0, budget_seconds=0.08, progress=False)
     assert r.stop == "budget" and not r.interrupted
-    assert 0.08 <= r.eval_seconds + r.method_seconds <= 0.08 + ev.longest + 0.05
+    assert 0.08 - ev.longest - 0.01 <= r.eval_seconds + r.method_seconds <= 0.08 + ev.longest
     assert r.queries <= 0.08 / 0.004 + 1
     assert len(ev.compiled) == len(set(ev.compiled)) >= 1
     assert r.compile_seconds == pytest.approx(0.03 * len(ev.compiled))

@@ -10,7 +10,11 @@
   grad)`` and adds what it returns to ``compile_seconds``.  Validation does not count
   either (``validation_seconds``): it costs the same per validation whichever method runs,
   and ``validate_every`` bounds how often it happens, so counting it would only penalize
-  methods whose incumbent improves often.  The query that crosses the budget completes.
+  methods whose incumbent improves often.  A query is not started when less than half of
+  it (the last query of the same ``(K, grad)`` shape, evaluation and ``tell``) fits in
+  what is left, so a method overruns the budget by at most about half a query, whatever
+  a query costs (a smoothed-gradient step costs ~20 forward candidates); a started query
+  completes.
 * **best-by-validation**: the method's incumbent is validated when it has changed and at
   least ``validate_every`` queries have passed since the last validation (queries, not
   seconds, so that a run is reproducible and can be resumed exactly), and once at the end;
@@ -253,6 +257,7 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *, budget_seconds: 
         book = _Book.from_json(ck["book"], theta0)
     wall0, t0 = book.wall_seconds, time.perf_counter()
     compiled: set[tuple[int, bool]] = set()
+    cost: dict[tuple[int, bool], float] = {}  # seconds of the last query of each shape
 
     def clock():
         book.wall_seconds = wall0 + time.perf_counter() - t0
@@ -302,16 +307,25 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *, budget_seconds: 
                 break
             t = time.perf_counter()
             nxt, query = method.ask(state)
-            book.method_seconds += time.perf_counter() - t
+            ask_seconds = time.perf_counter() - t
+            book.method_seconds += ask_seconds
             points = np.array(query.points, dtype=float)
             k, grad = points.shape[0], bool(query.grad)
+            est = cost.get((k, grad))
+            over = finite_budget and est is not None and (
+                book.budget_used + 0.5 * est >= budget_seconds)
+            if agree is not None:
+                over = agree("budget" if over else "") == "budget"
+            if over:  # less than half of this query would fit: do not start it
+                stop = "budget"
+                break
             if points.shape != (k, evaluator.dim) or not np.all(np.isfinite(points)):
                 raise RuntimeError(f"{method.name} asked for invalid points {points.shape}")
             query = Query(points, grad)
             if (k, grad) not in compiled:
                 book.compile_seconds += float(evaluator.compile(k, grad))
                 compiled.add((k, grad))
-            t = time.perf_counter()
+            t = t_query = time.perf_counter()
             result = (make_result(*evaluator.value_and_grad(points)) if grad
                       else make_result(evaluator.losses(points)))
             book.eval_seconds += time.perf_counter() - t
@@ -322,6 +336,7 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *, budget_seconds: 
             t = time.perf_counter()
             state = method.tell(nxt, query, result)
             book.method_seconds += time.perf_counter() - t
+            cost[(k, grad)] = ask_seconds + time.perf_counter() - t_query
             log.append(_entry(query, result))
             usable = np.isfinite(result.losses) & (finite_rows(result.grads) if grad else True)
             book.queries += 1
