@@ -93,8 +93,8 @@ def _terms_fn(form: str):
     :func:`damping` (checked against them in the tests), written on scalars with three
     trigonometric evaluations instead of four calls and no matrix for ``C`` or ``D``: a
     smaller scan body, which traces, compiles and differentiates faster.  (A fused
-    ``q''`` with the 2×2 solve inlined measured 1.8× slower in the forward pass on CPU,
-    XLA fusing it worse; the plant keeps :func:`solve2` on ``M``.)
+    ``q''`` with the 2×2 solve inlined ran the forward pass slower on CPU, XLA fusing it
+    worse; the plant keeps :func:`solve2` on ``M``.)
     """
 
     def scalars(params: ArmParams, q: Array, dq: Array, v: Array):
