@@ -228,26 +228,22 @@ def portfolio_row(rows: dict, results: dict, name: str = "auto") -> tuple[dict, 
                                      if row["search_seconds"] > 0 else None)
     hist: dict = {}
     offset, wall, best_val = 0.0, 0.0, math.inf
-    for name in rows:
-        h = results[name].history
-        for k in h:
-            hist.setdefault(k, [])
-        for i in range(len(h.get("seconds", []))):
-            for k, v in h.items():
-                if k == "seconds":
-                    v = v[i] + offset
-                elif k == "wall":
-                    v = v[i] + wall
-                elif k == "best_validation":
-                    x = v[i]
+    for member, r in rows.items():
+        for k, vals in results[member].history.items():
+            if k == "seconds":
+                vals = [v + offset for v in vals]
+            elif k == "wall":
+                vals = [v + wall for v in vals]
+            elif k == "best_validation":
+                so_far = []
+                for x in vals:
                     if x is not None and math.isfinite(x):
                         best_val = min(best_val, x)
-                    v = best_val if math.isfinite(best_val) else x
-                else:
-                    v = v[i]
-                hist[k].append(v)
-        offset += rows[name]["search_seconds"]
-        wall += rows[name]["wall_seconds"]
+                    so_far.append(best_val if math.isfinite(best_val) else x)
+                vals = so_far
+            hist.setdefault(k, []).extend(vals)
+        offset += r["search_seconds"]
+        wall += r["wall_seconds"]
     return row, hist
 
 
