@@ -62,7 +62,7 @@ def widened_start(train: int):
 
     job = _job(0, "reverse", train)
     with tempfile.TemporaryDirectory() as tmp:
-        theta0, _, _ = widen(job, out=Path(tmp), resume=False, progress=False)
+        theta0, _, _ = widen(job, out=Path(tmp), resume=False)
     return job["evaluator"].gains(theta0)
 
 

@@ -43,7 +43,7 @@ def _stage_best(s: dict, stage: str) -> str | None:
 
 
 def _cell(r: dict) -> dict:
-    t, st = r["test_metrics"], r["stress_metrics"]
+    t = r["test_metrics"]
     return {"method": r["method"], "validation": r["validation"],
             "test": r["test_objective"], "stress": r["stress_objective"],
             "test_failed": r.get("test_failed", r["test_diverged"]),

@@ -253,8 +253,35 @@ class _QuadraticEvaluator:
     def __init__(self, gradient: GradientOptions):
         self.problem = type("P", (), {"gradient": gradient})()
 
+    def losses(self, points):
+        return np.sum((points - 1.0) ** 2, axis=1)
+
     def value_and_grad(self, points):
-        return np.sum((points - 1.0) ** 2, axis=1), 2 * (points - 1.0)
+        return self.losses(points), 2 * (points - 1.0)
+
+
+class _WrongWayEvaluator(_QuadraticEvaluator):
+    """The same loss with a pathwise gradient that points uphill."""
+
+    def value_and_grad(self, points):
+        return self.losses(points), -2 * (points - 1.0)
+
+
+def test_gradient_diagnostics_judge_each_estimator_against_an_independent_reference():
+    from tuning.compare import gradient_diagnostics
+
+    # On a quadratic the antithetic difference is exactly linear in ε, so the zeroth-order
+    # reference averages (∇L·ε)ε → ∇L: with 256 pairs in 4 dimensions it is within a few
+    # degrees of the true gradient, and an exact pathwise gradient agrees with it.
+    good = gradient_diagnostics(_QuadraticEvaluator(GradientOptions()), np.zeros(4), pairs=8,
+                                reference_pairs=256)["vs_reference"]
+    assert set(good) == {"pathwise", "first_order", "zeroth", "alpha", "ivw"}
+    assert good["pathwise"] > 0.95 and good["first_order"] > 0.95
+    assert good["alpha"] > 0.9 and good["ivw"] > 0.9 and good["zeroth"] > 0.5
+    bad = gradient_diagnostics(_WrongWayEvaluator(GradientOptions()), np.zeros(4), pairs=8,
+                               reference_pairs=256)["vs_reference"]
+    assert bad["pathwise"] < -0.95 and bad["first_order"] < -0.95
+    assert bad["zeroth"] == good["zeroth"]  # losses only: the gradient does not enter
 
 
 def test_gradient_diagnostics_name_the_surrogate():

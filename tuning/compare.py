@@ -33,12 +33,12 @@ import math
 
 import numpy as np
 
-from .estimators import cosine, first_order_mean, zeroth_order
+from .estimators import alpha_blend, cosine, first_order_mean, ivw_blend, zeroth_order
 from .methods import METHODS
 
-__all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "LEVEL", "bootstrap_median_ci", "decide",
-           "gradient_diagnostics", "members", "paired_statistics", "portfolio_row",
-           "summarize_runs", "uses_gradient", "verdict"]
+__all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "ESTIMATOR_OF", "LEVEL",
+           "bootstrap_median_ci", "decide", "gradient_diagnostics", "members",
+           "paired_statistics", "portfolio_row", "summarize_runs", "uses_gradient", "verdict"]
 
 #: Bootstrap resamples of the seeds behind every interval of the report.
 BOOTSTRAP_RESAMPLES = 10_000
@@ -123,14 +123,32 @@ def decide(methods: dict) -> dict:
             "bootstrap_seed": BOOTSTRAP_SEED}
 
 
-def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8, seed: int = 0):
-    """Cosines between the gradient estimators at ``theta`` (one batched call of 2·pairs+1).
+#: The estimator behind each gradient-using method's steps, for the diagnostics' table.
+ESTIMATOR_OF = {"gradient": "pathwise", "hybrid": "pathwise", "guided": "pathwise",
+                "smoothed": "first_order", "alpha": "alpha", "ivw": "ivw"}
 
-    ``pathwise_vs_zeroth``: the single-point pathwise gradient against the zeroth-order
-    (Gaussian-smoothing) estimate; ``first_order_vs_zeroth``: the first-order gradient
-    averaged over the same perturbed points against it.  If the averaged first-order
-    gradient also disagrees, cliffs bias it; if it agrees, the single point only sees the
-    wrong scale.
+
+def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8,
+                         reference_pairs: int = 16, seed: int = 0):
+    """How well each gradient estimator points at ``theta`` (two batched calls).
+
+    One batch of ``2·pairs + 1`` points with gradients (``θ`` and antithetic pairs
+    ``θ ± σ ε_i``) gives every estimator of :mod:`tuning.estimators` from the same
+    samples: the single-point **pathwise** gradient, the **first-order** average over the
+    pairs, the **zeroth-order** estimate, the **α-order** blend (:func:`alpha_blend`) and
+    the inverse-variance blend (**ivw**, :func:`ivw_blend`).  A second, independent batch
+    of ``reference_pairs`` antithetic pairs (losses only) gives a zeroth-order
+    **reference** of the smoothed loss's slope.  ``vs_reference`` holds each estimator's
+    cosine with it; the zeroth-order entry is the noise ceiling (two unbiased estimates of
+    one slope from different samples), which no estimator can be judged beyond.  Cosines
+    of estimates that share samples with the reference would be inflated by the sharing,
+    which is why the reference has its own.
+
+    The older keys compare within the first batch: ``pathwise_vs_zeroth`` (the
+    single-point pathwise gradient against that batch's zeroth-order estimate),
+    ``first_order_vs_zeroth`` and ``pathwise_vs_first_order``.  If the averaged first-order
+    gradient also disagrees with the zeroth-order one, cliffs bias it; if it agrees, the
+    single point only sees the wrong scale.
 
     When the evaluator's problem trains on surrogate gradients
     (``GradientOptions.surrogate_width > 0``), its pathwise gradients are the surrogate's,
@@ -144,6 +162,7 @@ def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8, seed:
     pts = np.vstack([theta[None], theta + sigma * eps, theta - sigma * eps])
     f, g = ev.value_and_grad(pts)
     fp, fm = f[1:pairs + 1], f[pairs + 1:]
+    gp, gm = g[1:pairs + 1], g[pairs + 1:]
     zo = zeroth_order(fp, fm, eps, sigma)
     fo = first_order_mean(g[1:])
     zo_g = zo[0] if isinstance(zo, tuple) else zo
@@ -152,6 +171,17 @@ def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8, seed:
            "pathwise_vs_zeroth": float(cosine(g[0], zo_g)),
            "first_order_vs_zeroth": float(cosine(fo_g, zo_g)),
            "pathwise_vs_first_order": float(cosine(g[0], fo_g))}
+    if reference_pairs:
+        ref_eps = np.random.default_rng([seed, 1]).standard_normal((reference_pairs, ev.dim))
+        rf = ev.losses(np.vstack([theta + sigma * ref_eps, theta - sigma * ref_eps]))
+        ref = zeroth_order(rf[:reference_pairs], rf[reference_pairs:], ref_eps, sigma)
+        ref_g = ref[0] if isinstance(ref, tuple) else ref
+        blends = {"alpha": alpha_blend(fp, fm, gp, gm, eps, sigma).gradient,
+                  "ivw": ivw_blend(fp, fm, gp, gm, eps, sigma).gradient}
+        est = {"pathwise": g[0], "first_order": fo_g, "zeroth": zo_g, **blends}
+        out["reference_pairs"] = reference_pairs
+        out["vs_reference"] = {k: (float("nan") if v is None else float(cosine(v, ref_g)))
+                               for k, v in est.items()}
     options = getattr(getattr(ev, "problem", None), "gradient", None)
     width = float(getattr(options, "surrogate_width", 0.0) or 0.0)
     if width > 0:

@@ -28,7 +28,10 @@ batched evaluator; the test and stress sets are scored once per method at the en
                              perturbation, history}]}  (*_lost, *_failed: where the rows
                                                         carry them)
     reference: {method, rule, level, resamples, bootstrap_seed} (method null: none)
-    diagnostics: {seed, at_start: {...}, at_gradient_end: {...}} (estimator cosines)
+    diagnostics: {seed, at_start: {...}, at_gradient_end: {...}, at_end: {method: {...}}}
+                 (seed 0: estimator cosines, ``tuning.compare.gradient_diagnostics``, at
+                 the start, at the pathwise method's end and at each gradient-using
+                 method's end point with the name of its ``estimator``)
     wall_seconds
 
 The statistics that decide (bootstrap intervals, the pairing with the reference,
@@ -44,7 +47,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from tuning.compare import (
+    ESTIMATOR_OF,
     decide,
     gradient_diagnostics,
     members,
@@ -166,6 +172,10 @@ def run_compare(spec: CompareSpec | None = None, /, **fields) -> dict:
                 if "gradient" in results:
                     diag["at_gradient_end"] = gradient_diagnostics(ev,
                                                                    results["gradient"].theta)
+                # each gradient-using method's own estimator at the point it ended at
+                diag["at_end"] = {m: {"estimator": ESTIMATOR_OF[m],
+                                      **gradient_diagnostics(ev, results[m].theta)}
+                                  for m in single if m in ESTIMATOR_OF and m in results}
     methods = tuple(e for e, _, _ in entries)
     base_of = {e: m for e, m, _ in entries}
     summaries = {m: summarize_runs(per_method[m], uses_gradient(base_of[m], auto))
@@ -323,4 +333,38 @@ def _markdown(s: dict) -> str:
                      f"{x['pairs']} antithetic pairs): pathwise vs zeroth-order "
                      f"{x['pathwise_vs_zeroth']:.3f}, averaged first-order vs zeroth-order "
                      f"{x['first_order_vs_zeroth']:.3f}.")
+    L += _estimators(s)
     return "\n".join(L) + "\n"
+
+
+def _estimators(s: dict) -> list[str]:
+    """The table of each gradient-using method's estimator: its cost per query and its
+    cosine with an independent zeroth-order reference at the start and at the method's
+    end point (seed 0; ``tuning.compare.gradient_diagnostics``)."""
+    d = s.get("diagnostics") or {}
+    start, ends = (d.get("at_start") or {}), (d.get("at_end") or {})
+    if "vs_reference" not in start:
+        return []
+    L = ["", f"Gradient estimators (seed 0): cost per query (evaluation units, seconds; "
+         f"median over seeds) and cosine with an independent zeroth-order reference "
+         f"({start['reference_pairs']} antithetic pairs, σ = {start['sigma']}; the "
+         f"estimators from {start['pairs']} pairs). The zeroth-order row is the noise "
+         f"ceiling: two zeroth-order estimates from different samples.", "",
+         "| method | estimator | units / query | s / query | cosine at start | "
+         "cosine at its end |", "|---|---|---|---|---|---|"]
+
+    def per_query(runs, k):
+        v = [r[k] / r["queries"] for r in runs if r.get("queries") and r.get(k) is not None]
+        return "-" if not v else f"{float(np.median(v)):.3g}"
+
+    for m, r in s["methods"].items():
+        base = m.split("@")[0]
+        if base not in ESTIMATOR_OF:
+            continue
+        e = ESTIMATOR_OF[base]
+        end = (ends.get(base) or {}).get("vs_reference", {}).get(e)
+        L.append(f"| {m} | {e} | {per_query(r['runs'], 'evaluations')} | "
+                 f"{per_query(r['runs'], 'search_seconds')} | "
+                 f"{start['vs_reference'][e]:+.3f} | {'-' if end is None else f'{end:+.3f}'} |")
+    L.append(f"| (ceiling) | zeroth | - | - | {start['vs_reference']['zeroth']:+.3f} | - |")
+    return L
