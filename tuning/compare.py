@@ -124,7 +124,8 @@ def decide(methods: dict) -> dict:
 
 
 #: The estimator behind each gradient-using method's steps, for the diagnostics' table.
-ESTIMATOR_OF = {"gradient": "pathwise", "hybrid": "pathwise", "guided": "pathwise",
+ESTIMATOR_OF = {"gradient": "pathwise", "hybrid": "pathwise", "random-hybrid": "pathwise",
+                "guided": "pathwise",
                 "smoothed": "first_order", "alpha": "alpha", "ivw": "ivw"}
 
 

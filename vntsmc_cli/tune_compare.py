@@ -15,8 +15,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=("avntsmc", "ntsmc"), default=D.controller)
     p.add_argument("--methods", default=D.methods,
                    help="comma-separated, of random, cmaes, sep-cmaes, gradient, smoothed, "
-                        f"alpha, ivw, hybrid, guided (default: {','.join(DEFAULT_COMPARE_METHODS)}"
-                        f"; with --schedule {','.join(SCHEDULE_COMPARE_METHODS)}); 'auto' is what `vntsmc tune` runs by "
+                        "alpha, ivw, hybrid, random-hybrid, guided (default: "
+                        f"{','.join(DEFAULT_COMPARE_METHODS)}; with --schedule "
+                        f"{','.join(SCHEDULE_COMPARE_METHODS)}); 'auto' is what `vntsmc tune` "
+                        "runs by "
                         "default, and 'a+b' a portfolio: its methods sharing the budget, the "
                         "lowest validation kept")
     p.add_argument("--seeds", type=int, default=D.seeds)

@@ -30,8 +30,9 @@ import numpy as np
 from .base import Method, Query, Result
 from .cma import cma_es
 from .pathwise import pathwise
+from .random_search import random_search
 
-__all__ = ["hybrid"]
+__all__ = ["hybrid", "random_hybrid"]
 
 
 class HybridState(NamedTuple):
@@ -53,7 +54,8 @@ class HybridState(NamedTuple):
 
 def hybrid(global_method: Method | None = None, leap: Method | None = None, every: int = 5,
            stagnation: int = 3, stagnant: int = 3, tol: float = 1e-3,
-           max_leap_queries: int = 40, lbfgs: bool = False, memory: int = 10) -> Method:
+           max_leap_queries: int = 40, lbfgs: bool = False, memory: int = 10,
+           name: str = "hybrid") -> Method:
     """CMA-ES (or another global method with ``recenter``) with pathwise leaps (module docs).
 
     Args:
@@ -70,6 +72,7 @@ def hybrid(global_method: Method | None = None, leap: Method | None = None, ever
         lbfgs: leaps along optax's L-BFGS direction (``scale_by_lbfgs``, its memory built
             within a leap) instead of Adam's; ignored when ``leap`` is given.
         memory: L-BFGS curvature pairs kept.
+        name: the method's name (:func:`random_hybrid` names its own).
     """
     outer_m = cma_es() if global_method is None else global_method
     if leap is None:
@@ -149,4 +152,23 @@ def hybrid(global_method: Method | None = None, leap: Method | None = None, ever
         return {"generations": float(state.generations), "leaps": float(state.leaps),
                 "moves": float(state.moves)}
 
-    return Method("hybrid", True, init, ask, tell, incumbent, done, diagnostics=diagnostics)
+    return Method(name, True, init, ask, tell, incumbent, done, diagnostics=diagnostics)
+
+
+def random_hybrid(sigma: float = 0.3, population: int = 8, **settings) -> Method:
+    """The random search (:func:`~tuning.methods.random_search.random_search`) with
+    pathwise leaps: :func:`hybrid` over it, named ``random-hybrid``.
+
+    Where random search is the strongest gradient-free method (the arm's 10 constant gains,
+    docs/measurements.md), this is the hybrid that can only add to it: until the first leap
+    it asks exactly the random search's points, and a leap that ends lower moves the search
+    there.
+
+    Args:
+        sigma, population: the random search's (its defaults).
+        **settings: :func:`hybrid`'s (``every``, ``lbfgs``, ...), except ``global_method``.
+    """
+    if "global_method" in settings:
+        raise ValueError("random_hybrid's global method is the random search")
+    return hybrid(random_search(sigma=sigma, population=population), name="random-hybrid",
+                  **settings)
