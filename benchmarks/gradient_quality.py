@@ -6,7 +6,8 @@ the widened start of a 16-knot schedule), so a method that follows it follows no
 script measures, at the start every method of ``vntsmc tune`` starts from (the paper gains
 with ς widened, ``tuning.run.widen``; a schedule at zero weights), for each gradient option
 of the training loss (``GradientOptions``: exact; surrogate backward passes of widths ``w``
-with and without the saturation's; truncated backpropagation windows):
+with and without the saturation's; truncated backpropagation windows; the surrogate
+gradient of the objective's failure step, ``failure_width``):
 
 * ``pathwise_vs_zeroth``: the cosine of the single-point gradient with a zeroth-order
   (antithetic Gaussian-smoothing) estimate of ``--pairs`` pairs at scale ``--sigma``, which
@@ -22,7 +23,7 @@ with and without the saturation's; truncated backpropagation windows):
   compile seconds.
 
     python benchmarks/gradient_quality.py [--knots 0,16] [--widths 0.3,1,3]
-        [--truncate 200] [--pairs 16] [--sigma 0.3] [--train 16] [--out results/gradient_quality]
+        [--truncate 200] [--failure-widths 1] [--pairs 16] [--sigma 0.3] [--train 16] [--out results/gradient_quality]
 
 Writes ``OUT/gradient_quality.json`` and ``OUT/gradient_quality.md`` (one row per
 parameterization and option).  JAX's persistent compilation cache is on (the ``vntsmc``
@@ -55,7 +56,7 @@ def _job(knots: int, gradient: dict, train: int):
                      schedule=schedule)
 
 
-def options(widths, truncate) -> list[tuple[str, dict]]:
+def options(widths, truncate, failure_widths=()) -> list[tuple[str, dict]]:
     """The gradient options compared: ``(label, GradientOptions fields)``."""
     out = [("exact", {})]
     out += [(f"surrogate w={w:g}", {"surrogate_width": w}) for w in widths]
@@ -64,6 +65,11 @@ def options(widths, truncate) -> list[tuple[str, dict]]:
         out.append((f"surrogate w={w:g} + saturation",
                      {"surrogate_width": w, "saturation": "surrogate"}))
     out += [(f"truncated {t} samples", {"truncate": t}) for t in truncate]
+    out += [(f"failure f={f:g}", {"failure_width": f}) for f in failure_widths]
+    if widths and failure_widths:
+        w, f = widths[len(widths) // 2], failure_widths[len(failure_widths) // 2]
+        out.append((f"failure f={f:g} + surrogate w={w:g}",
+                     {"failure_width": f, "surrogate_width": w}))
     return out
 
 
@@ -147,6 +153,8 @@ def main(argv=None) -> int:
     p.add_argument("--knots", default="0,16", help="comma-separated; 0: the constant gains")
     p.add_argument("--widths", default="0.3,1,3", help="surrogate widths (empty: none)")
     p.add_argument("--truncate", default="200", help="truncation windows in samples")
+    p.add_argument("--failure-widths", default="1",
+                   help="widths of the failure step's surrogate gradient (empty: none)")
     p.add_argument("--pairs", type=int, default=16)
     p.add_argument("--sigma", type=float, default=0.3)
     p.add_argument("--train", type=int, default=16)
@@ -157,10 +165,12 @@ def main(argv=None) -> int:
     knots = [int(x) for x in a.knots.split(",") if x.strip()]
     widths = [float(x) for x in a.widths.split(",") if x.strip()]
     truncate = [int(x) for x in a.truncate.split(",") if x.strip()]
+    failure = [float(x) for x in a.failure_widths.split(",") if x.strip()]
     if (any(k < 0 for k in knots) or any(w <= 0 for w in widths)
-            or any(t < 1 for t in truncate) or a.pairs < 2 or a.sigma <= 0
+            or any(t < 1 for t in truncate) or any(f <= 0 for f in failure) or a.pairs < 2 or a.sigma <= 0
             or a.train < 1 or a.repeats < 1):
-        p.error("need --knots >= 0, --widths > 0, --truncate >= 1, --pairs >= 2, "
+        p.error("need --knots >= 0, --widths and --failure-widths > 0, --truncate >= 1, "
+                "--pairs >= 2, "
                 "--sigma > 0, --train and --repeats >= 1")
 
     from vntsmc_cli._jax_setup import configure_jax
@@ -175,7 +185,7 @@ def main(argv=None) -> int:
         print(msg, flush=True)
 
     start = widened_start(a.train)
-    opts = options(widths, truncate)
+    opts = options(widths, truncate, failure)
     rows = []
     for k in knots:
         rows += measure(k, opts, start, train=a.train, pairs=a.pairs, sigma=a.sigma,

@@ -67,3 +67,56 @@ def test_cvar_weights_pick_worst():
     expect[[1, 4]] = 0.5  # NaN counts as the worst, then 9
     np.testing.assert_allclose(np.asarray(w), expect)
     np.testing.assert_allclose(np.asarray(risk_weights(losses, Weights())), np.full(8, 1 / 8))
+
+
+def _failure_metrics(worst, diverged):
+    from vntsmc_jax import Metrics
+
+    n = len(worst)
+    m = Metrics(*(jnp.zeros((n, 2)) for _ in Metrics._fields))
+    return m._replace(max_error_settled=jnp.stack([jnp.asarray(worst) * 0.5,
+                                                   jnp.asarray(worst)], axis=-1),
+                      diverged=jnp.asarray(diverged))
+
+
+def test_failure_surrogate_keeps_the_value_and_has_the_sigmoids_slope():
+    """Value bit for bit; gradient in the worst error the closed form
+    ``w_div s (1 − s) / (width · worst)``, ``s = sigmoid(log(worst / L) / width)``; none for
+    diverged runs or non-finite errors, and no NaN anywhere."""
+    import jax
+
+    from tuning.objective import failure_surrogate
+    from vntsmc_jax import failures
+
+    w = Weights(lost_error=0.5)
+    width = 0.7
+    diverged = np.array([False, False, False, True, False])
+
+    def term(worst):
+        m = _failure_metrics(worst, diverged)
+        exact = w.divergence * failures(m, w.lost_error).failed.astype(worst.dtype)
+        return exact, failure_surrogate(exact, m, w, width)
+
+    worst = jnp.array([0.1, 0.5, 2.0, 3.0, jnp.nan])
+    exact, smooth = term(worst)
+    np.testing.assert_array_equal(np.asarray(smooth), np.asarray(exact))
+    g = np.asarray(jax.grad(lambda x: jnp.sum(term(x)[1]))(worst))
+    x = np.array([0.1, 0.5, 2.0])
+    s = 1 / (1 + np.exp(-np.log(x / 0.5) / width))
+    np.testing.assert_allclose(g[:3], w.divergence * s * (1 - s) / (width * x), rtol=1e-12)
+    assert g[3] == 0 and g[4] == 0 and np.all(np.isfinite(g))
+    # off: the exact term itself; and without a lost_error nothing is lost to smooth
+    m = _failure_metrics(worst, diverged)
+    assert failure_surrogate(exact, m, w, 0.0) is exact
+    assert failure_surrogate(exact, m, Weights(lost_error=None), width) is exact
+
+
+def test_failure_width_is_checked():
+    import pytest
+
+    from tuning.problem import GradientOptions
+
+    assert GradientOptions(failure_width=0.5).check().failure_width == 0.5
+    for bad in (-1.0, float("nan"), float("inf"), "1"):
+        with pytest.raises(ValueError, match="failure_width"):
+            GradientOptions(failure_width=bad).check()

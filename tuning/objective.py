@@ -38,8 +38,8 @@ import jax.numpy as jnp
 
 from vntsmc_jax import Metrics, MetricsConfig, failures
 
-__all__ = ["TERMS", "Weights", "batch_objective", "loss_terms", "metrics_config", "risk",
-           "risk_weights"]
+__all__ = ["TERMS", "Weights", "batch_objective", "failure_surrogate", "loss_terms",
+           "metrics_config", "risk", "risk_weights"]
 
 Array = jax.Array
 
@@ -117,6 +117,36 @@ def loss_terms(m: Metrics, w: Weights) -> dict:
         "effort": w.effort * jnp.mean(m.effort, axis=-1),
         "divergence": w.divergence * failures(m, w.lost_error).failed.astype(dtype),
     }
+
+
+def failure_surrogate(exact: Array, m: Metrics, w: Weights, width: float) -> Array:
+    """The failure term ``exact`` (``w_div DIV``) with a surrogate gradient of width ``width``.
+
+    ``DIV`` is a step: a run that loses tracking pays ``w_div`` the moment its worst error
+    after the settle time passes ``lost_error``, so its pathwise gradient is 0 everywhere
+    while the objective the methods are scored on jumps.  The straight-through stand-in
+    keeps the value, bit for bit (``exact + w_div (s − stop_gradient(s))``, ``s − s = 0``),
+    and differentiates ``w_div s`` with
+
+        s = sigmoid(log(worst / lost_error) / width)
+
+    the step smoothed on the log scale of the worst error: ``s = 1/2`` at the threshold,
+    and the slope spreads over errors within about ``e^(±2 width)`` of it (scale-free, so a
+    run that lost tracking by a factor of 3 still feels the pull back when ``width ≳ 0.5``).
+    Diverged runs, runs without a finite positive error and ``lost_error = None`` keep the
+    exact term and no gradient.  Off (the exact term) when ``width = 0``.
+    """
+    if not width or w.lost_error is None or not w.divergence:
+        return exact
+    raw = jnp.asarray(m.max_error_settled)
+    finite = jnp.isfinite(raw)
+    # the max of cleaned errors: a NaN error would make max's derivative 0/0
+    worst = jnp.max(jnp.where(finite, raw, 0.0), axis=-1)
+    ok = (~jnp.asarray(m.diverged).astype(bool)) & jnp.all(finite, axis=-1) & (worst > 0)
+    safe = jnp.where(ok, worst, w.lost_error)  # the double where: no NaN in either branch
+    s = jax.nn.sigmoid(jnp.log(safe / w.lost_error) / width)
+    s = jnp.where(ok, s, 0.0).astype(exact.dtype)
+    return exact + w.divergence * (s - jax.lax.stop_gradient(s))
 
 
 def risk_weights(losses: Array, w: Weights) -> Array:

@@ -18,6 +18,7 @@ Gradient (per step of the optimizer):
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -34,7 +35,14 @@ from vntsmc_jax import (
 )
 from vntsmc_jax.uncertainty import Realizations
 
-from .objective import Weights, batch_objective, loss_terms, metrics_config, risk_weights
+from .objective import (
+    Weights,
+    batch_objective,
+    failure_surrogate,
+    loss_terms,
+    metrics_config,
+    risk_weights,
+)
 from .parameterization import Parameterization, to_gains
 
 __all__ = ["FORWARD_MAX_PARAMS", "GRADIENT_MODES", "GradientOptions", "StepValue", "TuningProblem",
@@ -72,6 +80,14 @@ class GradientOptions(NamedTuple):
     the exact objective).  ``surrogate_width`` replaces ``grad_eps`` (giving both is an
     error).
 
+    ``failure_width = w > 0``: a surrogate gradient of the objective's failure step
+    (:func:`tuning.objective.failure_surrogate`): the term a run pays for losing tracking
+    keeps its value and gets the derivative of a sigmoid in the log of its worst settled
+    error, so that runs near or past ``lost_error`` pull the gains towards tracking.  The
+    exact gradient of the step is 0 almost everywhere, while the step dominates the
+    objective at the tuner's start (``benchmarks/gradient_quality.py`` measures the
+    cosines with and without it).
+
     ``mode`` picks how the same derivative is computed (:data:`GRADIENT_MODES`): reverse
     mode (default), forward mode (``jax.jacfwd``: the tangents of every parameter carried
     through the same scan, equal to reverse mode to rounding), or ``"auto"``, by the
@@ -84,6 +100,7 @@ class GradientOptions(NamedTuple):
     per_realization_clip: float = 0.0  # clip each realization's gradient norm (0: off)
     surrogate_width: float = 0.0  # width of the surrogate gradients (0: off, exact)
     mode: str = "reverse"  # autodiff mode: "reverse", "forward" or "auto" (GRADIENT_MODES)
+    failure_width: float = 0.0  # surrogate gradient of the failure step (0: off, exact)
 
     def resolved_mode(self, dim: int) -> str:
         """``"reverse"`` or ``"forward"`` for ``dim`` parameters (``"auto"``: forward up to
@@ -114,6 +131,9 @@ class GradientOptions(NamedTuple):
             raise ValueError("saturation = 'surrogate' needs surrogate_width > 0")
         if self.mode not in GRADIENT_MODES:
             raise ValueError(f"gradient mode must be one of {GRADIENT_MODES}, got {self.mode!r}")
+        fw = self.failure_width
+        if not (isinstance(fw, int | float) and math.isfinite(fw) and fw >= 0):
+            raise ValueError(f"failure_width must be a finite number >= 0, got {fw!r}")
         return self
 
 
@@ -207,6 +227,9 @@ class TuningProblem:
     def _per_realization(self, raw, real):
         m = self._run(self.train_loop, to_gains(self.par, raw), real, self.gradient.truncate)
         terms = loss_terms(m, self.weights)
+        if self.gradient.failure_width:
+            terms["divergence"] = failure_surrogate(terms["divergence"], m, self.weights,
+                                                    self.gradient.failure_width)
         return sum(terms.values()), terms
 
     def _per_realization_grad(self, raw, real):
