@@ -23,7 +23,8 @@ gradient of the objective's failure step, ``failure_width``):
   compile seconds.
 
     python benchmarks/gradient_quality.py [--knots 0,16] [--widths 0.3,1,3]
-        [--truncate 200] [--failure-widths 1] [--pairs 16] [--sigma 0.3] [--train 16] [--out results/gradient_quality]
+        [--truncate 200] [--failure-widths 1] [--pairs 16] [--sigma 0.3] [--train 16]
+        [--out results/gradient_quality]
 
 Writes ``OUT/gradient_quality.json`` and ``OUT/gradient_quality.md`` (one row per
 parameterization and option).  JAX's persistent compilation cache is on (the ``vntsmc``
@@ -167,8 +168,8 @@ def main(argv=None) -> int:
     truncate = [int(x) for x in a.truncate.split(",") if x.strip()]
     failure = [float(x) for x in a.failure_widths.split(",") if x.strip()]
     if (any(k < 0 for k in knots) or any(w <= 0 for w in widths)
-            or any(t < 1 for t in truncate) or any(f <= 0 for f in failure) or a.pairs < 2 or a.sigma <= 0
-            or a.train < 1 or a.repeats < 1):
+            or any(t < 1 for t in truncate) or any(f <= 0 for f in failure)
+            or a.pairs < 2 or a.sigma <= 0 or a.train < 1 or a.repeats < 1):
         p.error("need --knots >= 0, --widths and --failure-widths > 0, --truncate >= 1, "
                 "--pairs >= 2, "
                 "--sigma > 0, --train and --repeats >= 1")
