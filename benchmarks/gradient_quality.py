@@ -9,21 +9,22 @@ of the training loss (``GradientOptions``: exact; surrogate backward passes of w
 with and without the saturation's; truncated backpropagation windows; the surrogate
 gradient of the objective's failure step, ``failure_width``):
 
-* ``pathwise_vs_zeroth``: the cosine of the single-point gradient with a zeroth-order
-  (antithetic Gaussian-smoothing) estimate of ``--pairs`` pairs at scale ``--sigma``, which
-  uses losses only and so sees the exact objective (every option has the same forward pass,
-  so one zeroth-order estimate serves them all);
-* ``first_order_vs_zeroth``: the same for the option's gradient averaged over the
-  perturbed points (``tuning.estimators.first_order_mean``);
-* the **noise ceiling** ``zeroth_halves``: the cosine between the zeroth-order estimates
-  of the two halves of the pairs.  An option cannot be judged beyond it: with few pairs two
-  zeroth-order estimates of one slope disagree too;
-* the cost of the option's gradient call on those ``2·pairs + 1`` points (median of
+* the cosine of each estimator of :mod:`tuning.estimators` (the single-point pathwise
+  gradient, its average over ``--pairs`` antithetic pairs at scale ``--sigma``, the
+  α-order and inverse-variance blends) with a zeroth-order (antithetic Gaussian-smoothing)
+  reference of ``--reference-pairs`` other pairs, which uses losses only and so sees the
+  exact objective (:func:`tuning.compare.gradient_diagnostics`, the diagnostics of
+  ``vntsmc tune-compare``; every option has the same forward pass and the same seed, so
+  the reference is the same for all);
+* the **noise ceiling**: the cosine of the zeroth-order estimate of the ``--pairs`` pairs
+  with the reference; no estimator can be judged beyond it;
+* the cost of the option's gradient call on ``2·pairs + 1`` points (median of
   ``--repeats`` after one untimed call) over the forward-only call on them, and its
   compile seconds.
 
     python benchmarks/gradient_quality.py [--knots 0,16] [--widths 0.3,1,3]
-        [--truncate 200] [--failure-widths 1] [--pairs 16] [--sigma 0.3] [--train 16]
+        [--truncate 200] [--failure-widths 1] [--pairs 8] [--reference-pairs 64]
+        [--sigma 0.3] [--train 16]
         [--out results/gradient_quality]
 
 Writes ``OUT/gradient_quality.json`` and ``OUT/gradient_quality.md`` (one row per
@@ -86,50 +87,33 @@ def _median_seconds(fn, repeats: int) -> float:
     return float(np.median(out))
 
 
-def measure(knots, opts, start, *, train, pairs, sigma, repeats, seed, say) -> list[dict]:
+def measure(knots, opts, start, *, train, pairs, reference_pairs, sigma, repeats, seed,
+            say) -> list[dict]:
     import numpy as np
 
-    from tuning.estimators import cosine, first_order_mean, zeroth_order
+    from tuning.compare import gradient_diagnostics
     from tuning.parameterization import to_raw
 
-    rng = np.random.default_rng(seed)
-    rows, zo = [], None
+    rows = []
     for label, fields in opts:
         job = _job(knots, fields, train)
         ev = job["evaluator"]
         theta = ev.flatten(to_raw(job["par"], start))  # a schedule: zero weights
-        if zo is None:  # one zeroth-order estimate for every option: same forward pass
-            eps = rng.standard_normal((pairs, ev.dim))
-            pts = np.vstack([theta[None], theta + sigma * eps, theta - sigma * eps])
-            ev.compile(len(pts), False)
-            f = ev.losses(pts)
-            fp, fm = f[1:pairs + 1], f[pairs + 1:]
-            est = zeroth_order(fp, fm, eps, sigma)
-            zo = est[0] if isinstance(est, tuple) else est
-            h = pairs // 2
-            halves = [zeroth_order(fp[s], fm[s], eps[s], sigma)
-                      for s in (slice(0, h), slice(h, pairs))]
-            halves = [x[0] if isinstance(x, tuple) else x for x in halves]
-            ceiling = cosine(*halves)
-            say(f"{ev.dim} parameters: loss at the start {f[0]:.4g}, zeroth-order estimate "
-                f"of {pairs} pairs, its halves' cosine {ceiling:.3f}")
-        compile_s = ev.compile(len(pts), True)
-        _, g = ev.value_and_grad(pts)
-        g0 = g[0]
-        fo = first_order_mean(g[1:])
-        fo = fo[0] if isinstance(fo, tuple) else fo
-        grad_s = _median_seconds(lambda: ev.value_and_grad(pts), repeats)
-        fwd_s = _median_seconds(lambda: ev.losses(pts), repeats)
+        k = 2 * pairs + 1
+        compile_s = ev.compile(k, True)
+        d = gradient_diagnostics(ev, theta, sigma=sigma, pairs=pairs,
+                                 reference_pairs=reference_pairs, seed=seed)
+        pts = np.repeat(theta[None], k, axis=0)
+        grad_s = _median_seconds(lambda p=pts: ev.value_and_grad(p), repeats)
+        fwd_s = _median_seconds(lambda p=pts: ev.losses(p), repeats)
         row = {"params": int(ev.dim), "knots": knots, "option": label, "fields": fields,
-               "pathwise_vs_zeroth": cosine(g0, zo), "first_order_vs_zeroth": cosine(fo, zo),
-               "zeroth_halves": ceiling, "gradient_norm": float(np.linalg.norm(g0)),
-               "finite_gradients": int(np.all(np.isfinite(g), axis=1).sum()),
-               "points": int(len(pts)), "compile_seconds": compile_s,
-               "gradient_seconds": grad_s, "forward_seconds": fwd_s,
-               "grad_over_forward": grad_s / fwd_s}
-        say(f"  {label:>32}: pathwise {row['pathwise_vs_zeroth']:+.3f}, averaged "
-            f"{row['first_order_vs_zeroth']:+.3f}, {row['grad_over_forward']:.1f} x forward "
-            f"(compile {compile_s:.0f} s)")
+               "vs_reference": d["vs_reference"], "loss": float(ev.losses(theta[None])[0]),
+               "compile_seconds": compile_s, "gradient_seconds": grad_s,
+               "forward_seconds": fwd_s, "grad_over_forward": grad_s / fwd_s}
+        c = d["vs_reference"]
+        say(f"  {label:>34}: pathwise {c['pathwise']:+.3f}, averaged {c['first_order']:+.3f},"
+            f" alpha {c['alpha']:+.3f}, ivw {c['ivw']:+.3f} (ceiling {c['zeroth']:+.3f}); "
+            f"{row['grad_over_forward']:.1f} x forward (compile {compile_s:.0f} s)")
         rows.append(row)
     return rows
 
@@ -137,15 +121,21 @@ def measure(knots, opts, start, *, train, pairs, sigma, repeats, seed, say) -> l
 def markdown(summary: dict) -> str:
     a = summary["args"]
     L = [f"# Gradient quality at the widened start (`{summary['command']}`)", "",
-         f"Cosines with the zeroth-order estimate ({a['pairs']} antithetic pairs, σ = "
-         f"{a['sigma']} in the log-gain coordinates; 1: the same direction, 0: "
-         f"orthogonal); {a['train']} training realizations; {summary['machine']}.", "",
-         "| params | option | pathwise vs zeroth | averaged vs zeroth | zeroth halves "
-         "(ceiling) | gradient / forward | compile [s] |", "|---|---|---|---|---|---|---|"]
+         f"Cosines with a zeroth-order reference of {a['reference_pairs']} antithetic pairs "
+         f"(σ = {a['sigma']} in the log-gain coordinates; 1: the same direction, 0: "
+         f"orthogonal) of each estimator from {a['pairs']} other pairs "
+         f"(`tuning.compare.gradient_diagnostics`); the zeroth-order estimate of those "
+         f"{a['pairs']} pairs is the noise ceiling. {a['train']} training realizations; "
+         f"{summary['machine']}.", "",
+         "| params | option | loss | pathwise | averaged first-order | α-order | ivw | "
+         "zeroth-order (ceiling) | gradient / forward | compile [s] |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
     for r in summary["rows"]:
-        L.append(f"| {r['params']} | {r['option']} | {r['pathwise_vs_zeroth']:+.3f} | "
-                 f"{r['first_order_vs_zeroth']:+.3f} | {r['zeroth_halves']:+.3f} | "
-                 f"{r['grad_over_forward']:.1f} | {r['compile_seconds']:.0f} |")
+        c = r["vs_reference"]
+        L.append(f"| {r['params']} | {r['option']} | {r['loss']:.4g} | {c['pathwise']:+.3f} | "
+                 f"{c['first_order']:+.3f} | {c['alpha']:+.3f} | {c['ivw']:+.3f} | "
+                 f"{c['zeroth']:+.3f} | {r['grad_over_forward']:.1f} | "
+                 f"{r['compile_seconds']:.0f} |")
     return "\n".join(L) + "\n"
 
 
@@ -156,7 +146,9 @@ def main(argv=None) -> int:
     p.add_argument("--truncate", default="200", help="truncation windows in samples")
     p.add_argument("--failure-widths", default="1",
                    help="widths of the failure step's surrogate gradient (empty: none)")
-    p.add_argument("--pairs", type=int, default=16)
+    p.add_argument("--pairs", type=int, default=8, help="antithetic pairs of the estimators")
+    p.add_argument("--reference-pairs", type=int, default=64,
+                   help="antithetic pairs of the zeroth-order reference (losses only)")
     p.add_argument("--sigma", type=float, default=0.3)
     p.add_argument("--train", type=int, default=16)
     p.add_argument("--repeats", type=int, default=1)
@@ -169,7 +161,8 @@ def main(argv=None) -> int:
     failure = [float(x) for x in a.failure_widths.split(",") if x.strip()]
     if (any(k < 0 for k in knots) or any(w <= 0 for w in widths)
             or any(t < 1 for t in truncate) or any(f <= 0 for f in failure)
-            or a.pairs < 2 or a.sigma <= 0 or a.train < 1 or a.repeats < 1):
+            or a.pairs < 2 or a.reference_pairs < 2 or a.sigma <= 0 or a.train < 1
+            or a.repeats < 1):
         p.error("need --knots >= 0, --widths and --failure-widths > 0, --truncate >= 1, "
                 "--pairs >= 2, "
                 "--sigma > 0, --train and --repeats >= 1")
@@ -189,8 +182,9 @@ def main(argv=None) -> int:
     opts = options(widths, truncate, failure)
     rows = []
     for k in knots:
-        rows += measure(k, opts, start, train=a.train, pairs=a.pairs, sigma=a.sigma,
-                        repeats=a.repeats, seed=a.seed, say=say)
+        rows += measure(k, opts, start, train=a.train, pairs=a.pairs,
+                        reference_pairs=a.reference_pairs, sigma=a.sigma, repeats=a.repeats,
+                        seed=a.seed, say=say)
     args = sys.argv[1:] if argv is None else list(argv)
     summary = {"command": " ".join(["python benchmarks/gradient_quality.py", *args]),
                "args": vars(a), "rows": rows,
