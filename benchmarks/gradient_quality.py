@@ -107,7 +107,8 @@ def measure(knots, opts, start, *, train, pairs, reference_pairs, sigma, repeats
         grad_s = _median_seconds(lambda p=pts: ev.value_and_grad(p), repeats)
         fwd_s = _median_seconds(lambda p=pts: ev.losses(p), repeats)
         row = {"params": int(ev.dim), "knots": knots, "option": label, "fields": fields,
-               "vs_reference": d["vs_reference"], "loss": float(ev.losses(theta[None])[0]),
+               "vs_reference": d["vs_reference"],
+               "reference_halves": d.get("reference_halves"), "loss": d["loss"],
                "compile_seconds": compile_s, "gradient_seconds": grad_s,
                "forward_seconds": fwd_s, "grad_over_forward": grad_s / fwd_s}
         c = d["vs_reference"]

@@ -278,6 +278,11 @@ def test_gradient_diagnostics_judge_each_estimator_against_an_independent_refere
     assert set(good) == {"pathwise", "first_order", "zeroth", "alpha", "ivw"}
     assert good["pathwise"] > 0.95 and good["first_order"] > 0.95
     assert good["alpha"] > 0.9 and good["ivw"] > 0.9 and good["zeroth"] > 0.5
+    halves = gradient_diagnostics(_QuadraticEvaluator(GradientOptions()), np.zeros(4),
+                                  pairs=8, reference_pairs=256)["reference_halves"]
+    assert 0.9 < halves <= 1.0
+    assert gradient_diagnostics(_QuadraticEvaluator(GradientOptions()), np.zeros(4),
+                                pairs=2)["loss"] == 4.0  # at θ = 0
     bad = gradient_diagnostics(_WrongWayEvaluator(GradientOptions()), np.zeros(4), pairs=8,
                                reference_pairs=256)["vs_reference"]
     assert bad["pathwise"] < -0.95 and bad["first_order"] < -0.95

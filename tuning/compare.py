@@ -141,7 +141,9 @@ def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8,
     of ``reference_pairs`` antithetic pairs (losses only) gives a zeroth-order
     **reference** of the smoothed loss's slope.  ``vs_reference`` holds each estimator's
     cosine with it; the zeroth-order entry is the noise ceiling (two unbiased estimates of
-    one slope from different samples), which no estimator can be judged beyond.  Cosines
+    one slope from different samples), which no estimator can be judged beyond, and
+    ``reference_halves`` the cosine between the zeroth-order estimates of the reference's
+    two halves (how well the reference knows the slope itself).  Cosines
     of estimates that share samples with the reference would be inflated by the sharing,
     which is why the reference has its own.
 
@@ -168,7 +170,7 @@ def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8,
     fo = first_order_mean(g[1:])
     zo_g = zo[0] if isinstance(zo, tuple) else zo
     fo_g = fo[0] if isinstance(fo, tuple) else fo
-    out = {"sigma": sigma, "pairs": pairs,
+    out = {"sigma": sigma, "pairs": pairs, "loss": float(f[0]),
            "pathwise_vs_zeroth": float(cosine(g[0], zo_g)),
            "first_order_vs_zeroth": float(cosine(fo_g, zo_g)),
            "pathwise_vs_first_order": float(cosine(g[0], fo_g))}
@@ -183,6 +185,12 @@ def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8,
         out["reference_pairs"] = reference_pairs
         out["vs_reference"] = {k: (float("nan") if v is None else float(cosine(v, ref_g)))
                                for k, v in est.items()}
+        h = reference_pairs // 2
+        if h >= 1:  # how well the reference agrees with itself: its two halves
+            halves = [zeroth_order(rf[sl], rf[reference_pairs:][sl], ref_eps[sl], sigma)
+                      for sl in (slice(0, h), slice(h, reference_pairs))]
+            out["reference_halves"] = float(cosine(*[x[0] if isinstance(x, tuple) else x
+                                                     for x in halves]))
     options = getattr(getattr(ev, "problem", None), "gradient", None)
     width = float(getattr(options, "surrogate_width", 0.0) or 0.0)
     if width > 0:
