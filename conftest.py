@@ -21,7 +21,7 @@ collect_ignore = ["vntsmc_cli/__main__.py", "benchmarks", "docs", "notebooks"]
 SLOW_DOCTESTS = {
     # compiles the forward and value_and_grad twice each (cold and warm persistent cache)
     # and times them against the NumPy loop
-    "vntsmc_cli/benchmark.py::vntsmc_cli.benchmark",
+    "vntsmc_cli/jobs/bench.py::vntsmc_cli.jobs.bench",
 }
 
 

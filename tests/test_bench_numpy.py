@@ -1,6 +1,6 @@
 """The NumPy loop behind ``speedup_vs_numpy`` computes the study's closed loop.
 
-``vntsmc_cli.benchmark.numpy_rollout`` (the denominator of the benchmark's speedup) is
+``vntsmc_cli.jobs.bench.numpy_rollout`` (the denominator of the benchmark's speedup) is
 checked against the independent implementation of ``tests/reference_numpy.py`` and against
 the batched JAX loop it is compared with, on the benchmark's own realization (perturbed
 true parameters and initial state), with the same gains, parameters and initial state.
@@ -20,7 +20,7 @@ import pytest
 import reference_numpy as ref
 from chaos import TOL, deterministic_window
 
-from vntsmc_cli.benchmark import numpy_rollout
+from vntsmc_cli.jobs.bench import numpy_rollout
 from vntsmc_jax import (
     Uncertainty,
     batch_trajectories,

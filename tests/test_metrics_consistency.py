@@ -17,7 +17,7 @@ import numpy as np
 from tuning.objective import Weights, loss_terms
 from tuning.parameterization import parameterize
 from tuning.problem import TuningProblem, take
-from vntsmc_cli.reproduction import controller_metrics
+from vntsmc_cli.jobs.reproduce import controller_metrics
 from vntsmc_jax import MetricsConfig, batch_metrics, get_scenario, study_loop, trajectory_metrics
 from vntsmc_jax.uncertainty import default_uncertainty, sample_realizations
 

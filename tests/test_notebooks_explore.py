@@ -1,4 +1,4 @@
-"""Tests of vntsmc_cli.explore, the notebooks' helpers (against independent computations)."""
+"""Tests of vntsmc_cli.jobs.explore, the notebooks' helpers (against independent computations)."""
 
 import jax
 import matplotlib
@@ -8,7 +8,7 @@ import pytest
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from vntsmc_cli import explore  # noqa: E402
+from vntsmc_cli.jobs import explore  # noqa: E402
 from vntsmc_jax import get_scenario  # noqa: E402
 from vntsmc_jax.uncertainty import (  # noqa: E402
     Noise,

@@ -69,7 +69,7 @@ def test_report_files(reproduced):
 
 
 def test_metrics_against_hand_computation():
-    from vntsmc_cli.reproduction import controller_metrics
+    from vntsmc_cli.jobs.reproduce import controller_metrics
 
     t = np.arange(4000) * 5e-4
     e = np.stack([0.5 * np.cos(2 * np.pi * t), 0.1 * np.ones_like(t)], axis=1)
@@ -94,7 +94,7 @@ def test_cli_rejects_bad_arguments(tmp_path, capsys):
 
 def _fake_report():
     """A report with the reproduction's variants and distinct made-up metrics."""
-    from vntsmc_cli.reproduction import VARIANTS
+    from vntsmc_cli.jobs.reproduce import VARIANTS
     from vntsmc_jax import gains_to_dict
 
     def metrics(i):
@@ -112,7 +112,7 @@ def test_varsigma_sweep_separates_the_rate_variants():
     import matplotlib
 
     matplotlib.use("Agg")
-    from vntsmc_cli.plotting import draw_varsigma_sweep
+    from vntsmc_cli.jobs.reproduce_plots import draw_varsigma_sweep
 
     rep = _fake_report()
     fig = draw_varsigma_sweep(rep)

@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 
 def _report(horizon, error_after_1_5s):
     """A report with the reproduction's variants, its ς sweep's error ``error_after_1_5s``."""
-    from vntsmc_cli.reproduction import VARIANTS
+    from vntsmc_cli.jobs.reproduce import VARIANTS
     from vntsmc_jax import gains_to_dict
 
     metrics = {name: {"max_error_after_1_5s": [error_after_1_5s] * 2,
@@ -35,7 +35,7 @@ def _texts(ax):
 def test_sweep_of_runs_shorter_than_1_5s_keeps_a_linear_error_axis_with_a_note():
     import matplotlib.pyplot as plt
 
-    from vntsmc_cli.plotting import draw_varsigma_sweep
+    from vntsmc_cli.jobs.reproduce_plots import draw_varsigma_sweep
 
     fig = draw_varsigma_sweep(_report(0.5, math.nan))
     fig.canvas.draw()  # where "Data cannot be log-scaled" used to be raised
@@ -52,7 +52,7 @@ def test_sweep_of_runs_shorter_than_1_5s_keeps_a_linear_error_axis_with_a_note()
 def test_sweep_panel_with_nothing_positive_says_so(value, note):
     import matplotlib.pyplot as plt
 
-    from vntsmc_cli.plotting import draw_varsigma_sweep
+    from vntsmc_cli.jobs.reproduce_plots import draw_varsigma_sweep
 
     fig = draw_varsigma_sweep(_report(6.0, value))
     fig.canvas.draw()
@@ -63,7 +63,7 @@ def test_sweep_panel_with_nothing_positive_says_so(value, note):
 def test_sweep_with_values_keeps_log_axes():
     import matplotlib.pyplot as plt
 
-    from vntsmc_cli.plotting import draw_varsigma_sweep
+    from vntsmc_cli.jobs.reproduce_plots import draw_varsigma_sweep
 
     fig = draw_varsigma_sweep(_report(6.0, 0.01))
     assert [ax.get_yscale() for ax in fig.axes[:2]] == ["log", "log"]

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 import vntsmc_jax as vj
-from vntsmc_cli import main, study_run
-from vntsmc_cli.study_store import StudyStore, npz_bytes
+from vntsmc_cli import main
+from vntsmc_cli.jobs import study
+from vntsmc_cli.jobs.study_store import StudyStore, npz_bytes
 
 TINY = ["--controller", "NTSMC2", "--horizon", "0.05", "--settle-time", "0.01", "--chunk", "4"]
 
@@ -80,8 +81,8 @@ def test_bands_shapes_are_those_the_study_records():
     loop = vj.study_loop(sc, g, horizon=0.05, record_every=10)
     unc = vj.default_uncertainty(sc)
     real1 = jax.eval_shape(lambda k: vj.sample_realizations(unc, k, 1, sc), jax.random.key(0))
-    traced = jax.eval_shape(lambda g, r: study_run._bands_of(loop, g, r), g, real1)
-    assert study_run._bands_spec(loop, 2) == study_run._specs(traced)
+    traced = jax.eval_shape(lambda g, r: study._bands_of(loop, g, r), g, real1)
+    assert study._bands_spec(loop, 2) == study._specs(traced)
 
 
 @pytest.mark.slow
@@ -92,14 +93,14 @@ def test_estimate_matches_the_files_of_a_small_study(tmp_path):
     controllers = {"NTSMC2": sc.gains["NTSMC2"], "AVNTSMC": sc.gains["AVNTSMC"]}
     cfg = vj.MetricsConfig(0.01)
     kw = dict(num=6, seed=0, horizon=0.02, config=cfg, chunk=4, band_subset=2, band_every=10)
-    res = study_run.run_study(sc, controllers, unc, **kw, progress=None, checkpoint=tmp_path)
+    res = study.run_study(sc, controllers, unc, **kw, progress=None, checkpoint=tmp_path)
     parts = sum(p.stat().st_size for p in StudyStore(tmp_path).dir.glob("c*.npz"))
-    study_run.save_study(res, tmp_path)
+    study.save_study(res, tmp_path)
     loops = {}
     for name, g in controllers.items():
         loop = vj.study_loop(sc, g, horizon=kw["horizon"])
         loops[name] = (loop, vj.study_loop(sc, g, horizon=kw["horizon"], record_every=10))
-    size = study_run.study_size(sc, loops, controllers, unc, num=6, config=cfg, chunk=4,
+    size = study.study_size(sc, loops, controllers, unc, num=6, config=cfg, chunk=4,
                                 band_subset=2)
     assert size.checkpoint == parts
     assert size.metrics_npz == (tmp_path / "metrics.npz").stat().st_size

@@ -74,7 +74,7 @@ def run(args) -> int:
         print(f"note: JAX was initialized before --host-devices could take effect: "
               f"{jax.device_count()} device(s), not {want}", file=sys.stderr)
 
-    from .benchmark import run_benchmark
+    from .jobs.bench import run_benchmark
 
     def log(line: str) -> None:
         print(line, file=sys.stderr, flush=True)

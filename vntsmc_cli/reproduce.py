@@ -31,7 +31,7 @@ def check_horizon(horizon: float, sampling_period: float) -> None:
 def run(args) -> int:
     from vntsmc_jax import load_gains, paper
 
-    from .reproduction import run_reproduction
+    from .jobs.reproduce import run_reproduction
 
     check_horizon(args.horizon, paper.SAMPLING_PERIOD)
     extra = {}

@@ -91,7 +91,7 @@ def _study(args, label: str) -> int:
 
     import vntsmc_jax as vj
 
-    from .study_run import run_study, save_study
+    from .jobs.study import run_study, save_study
 
     sc = vj.get_scenario(args.plant)
     horizon, settle = sc.study_defaults()
@@ -125,7 +125,7 @@ def _study(args, label: str) -> int:
         say("done")
         return 0
     paths = save_study(res, args.out)
-    from .study_store import StudyStore
+    from .jobs.study_store import StudyStore
 
     StudyStore(args.out).remove()
     say(f"wall time {res.wall_time:.1f} s")

@@ -6,7 +6,7 @@ each chunk).  Each chunk is one global batch sharded over every device of the ru
 (all processes' after :func:`vntsmc_jax.distributed.initialize`): each process draws
 and simulates only its own rows (:func:`vntsmc_jax.distributed.sample_global`), the
 streamed metrics are gathered, and process 0 keeps them, saves the chunk to the
-checkpoint (:class:`~vntsmc_cli.study_store.StudyStore`) and, at the end, writes
+checkpoint (:class:`~vntsmc_cli.jobs.study_store.StudyStore`) and, at the end, writes
 ``metrics.npz`` (``"<controller>/<metric>"`` arrays, one row per realization),
 ``summary.json`` and the figures (:func:`save_study`).  Decimated trajectories of the
 first ``band_subset`` realizations give the percentile bands over time.  Memory per
@@ -102,7 +102,7 @@ def study_size(scenario, loops: dict, controllers: dict, uncertainty, *, num: in
 
     ``loops`` maps each controller name to its ``(loop, bands_loop)``.  A metric row is
     traced abstractly (:func:`jax.eval_shape`, once per loop); the bands' shapes follow from
-    the bands loop; the files' sizes are those :func:`~vntsmc_cli.study_store.npz_bytes`
+    the bands loop; the files' sizes are those :func:`~vntsmc_cli.jobs.study_store.npz_bytes`
     measures.  ``memory`` counts what process 0 holds once the last controller's chunks are
     joined: every metric row and band, and the last controller's rows twice.
     """

@@ -381,13 +381,13 @@ def run_reproduction(out="results/reproduce", horizon: float = 6.0, extra_gains=
     (out / "report.json").write_text(dumps(report, indent=2) + "\n")
     (out / "report.md").write_text(_markdown(report))
     if figures:
-        from . import plotting
+        from . import reproduce_plots
 
         for i, (name, r) in enumerate(runs.items(), start=1):
-            plotting.plot_run(r, f"Figure {i}: {name}", out / f"fig{i}_{name}.png")
-        plotting.plot_overview(runs, out / "overview.png")
+            reproduce_plots.plot_run(r, f"Figure {i}: {name}", out / f"fig{i}_{name}.png")
+        reproduce_plots.plot_overview(runs, out / "overview.png")
         if variants:
-            plotting.plot_varsigma_sweep(report, out / "varsigma_sweep.png")
+            reproduce_plots.plot_varsigma_sweep(report, out / "varsigma_sweep.png")
     log(f"  wrote report.md, report.json and figures to {out} ({wall:.1f} s)")
     return report
 

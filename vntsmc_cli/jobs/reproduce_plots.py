@@ -161,7 +161,7 @@ def plot_varsigma_sweep(report: dict, path) -> Path:
     """Tracking error after 1.5 s and chattering index against the boundary layer ς.
 
     Args:
-        report: the dict of :func:`~vntsmc_cli.reproduction.run_reproduction` (with variants).
+        report: the dict of :func:`~vntsmc_cli.jobs.reproduce.run_reproduction` (with variants).
         path: PNG file.
     """
     fig = draw_varsigma_sweep(report)

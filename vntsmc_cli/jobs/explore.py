@@ -1,10 +1,10 @@
 """Helpers for interactive exploration (the notebooks): figures on given axes, spread sweeps.
 
-Like :mod:`vntsmc_cli.plotting`, nothing here chooses a matplotlib backend; unlike it, the
+Like :mod:`vntsmc_cli.jobs.reproduce_plots`, nothing here chooses a matplotlib backend; unlike it, the
 functions write no files: they draw on axes they are given (or return a new figure), so
 they render inline in Jupyter.
 
->>> from vntsmc_cli import explore
+>>> from vntsmc_cli.jobs import explore
 >>> explore.report_section("# R\\n## A\\ntext\\n## B\\nmore\\n", "A")
 '## A\\ntext'
 """
@@ -27,7 +27,7 @@ def report_section(markdown: str, heading: str) -> str:
 
     Args:
         markdown: report text, e.g. ``report.md`` of
-            :func:`~vntsmc_cli.reproduction.run_reproduction`.
+            :func:`~vntsmc_cli.jobs.reproduce.run_reproduction`.
         heading: the level-2 heading's text, without ``## ``.
 
     Returns:
