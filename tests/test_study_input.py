@@ -45,7 +45,7 @@ def test_study_too_large_for_the_disk_and_memory_is_refused_with_figures(tmp_pat
 
 
 def test_memory_alone_can_refuse(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(study_run, "available_memory", lambda: 1000)
+    monkeypatch.setattr(study, "available_memory", lambda: 1000)
     assert main(["study", "--realizations", "64", *TINY, "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "of memory for the final join" in err and "1 kB is available" in err
@@ -54,7 +54,7 @@ def test_memory_alone_can_refuse(tmp_path, capsys, monkeypatch):
 
 
 def test_disk_alone_can_refuse(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(study_run, "free_disk", lambda path: 1000)
+    monkeypatch.setattr(study, "free_disk", lambda path: 1000)
     assert main(["study", "--realizations", "64", *TINY, "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "on disk" in err and f"{tmp_path} has 1 kB free" in err

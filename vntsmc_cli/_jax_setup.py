@@ -9,6 +9,8 @@
   disables it.  The tuner keeps its exported (lowered) programs in the ``exported`` folder
   of that directory, so a warm start skips their tracing too
   (:mod:`vntsmc_jax.export_cache`; ``VNTSMC_EXPORT_CACHE=off`` turns off that part alone).
+* On a CPU host, the number of XLA devices the batch is sharded over
+  (:func:`use_host_devices`; ``vntsmc study`` and ``vntsmc bench``).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["cache_dir", "configure_jax"]
+__all__ = ["cache_dir", "configure_jax", "use_host_devices"]
 
 
 def cache_dir() -> Path | None:
@@ -47,3 +49,26 @@ def configure_jax(*, compilation_cache: bool = True) -> Path | None:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
+
+
+def use_host_devices(count: int | None = None) -> bool:
+    """Ask XLA for ``count`` CPU devices (default ``os.cpu_count()``), for this process only.
+
+    The benchmark shards its batch over ``jax.devices()``; on a CPU-only host XLA
+    otherwise exposes one device and runs the scan on one core.  The flag
+    (``--xla_force_host_platform_device_count`` in ``XLA_FLAGS``) is read when JAX creates
+    its CPU backend, i.e. at the first ``jax.devices()`` or array operation, so this must
+    run before that: importing JAX and setting ``jax.config`` options (as the ``vntsmc``
+    command does first) is fine.  JAX has no public way to ask whether its backends already
+    exist, so :func:`~vntsmc_cli.jobs.bench.bench_job` checks afterwards that the device
+    count is the one asked for.  A value already in ``XLA_FLAGS`` wins.
+
+    Returns:
+        Whether the flag was set here.
+    """
+    count = (os.cpu_count() or 1) if count is None else count
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags:
+        return False
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={count}".strip()
+    return True

@@ -64,14 +64,21 @@ dtype).
 >>> r = run_benchmark(batches=(2,), horizon=0.01, dtype="float32", numpy_steps=10, grad=False)
 >>> sorted(r[0])[:3]
 ['batch', 'compile_s', 'compile_warm_from_cache']
+
+:func:`bench_job` runs :func:`run_benchmark` for a :class:`~vntsmc_cli.jobs.specs.BenchSpec`
+(``vntsmc bench``), writes ``bench.json`` and prints a line per batch size.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
+import os
 import shutil
+import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import jax
@@ -93,7 +100,12 @@ from vntsmc_jax import (
 from vntsmc_jax.export_cache import compile_cached
 from vntsmc_jax.uncertainty import disturbance_torque
 
-__all__ = ["numpy_rollout", "run_benchmark"]
+from .._jax_setup import use_host_devices
+from .specs import BenchSpec
+
+__all__ = ["BenchSpec", "bench_job", "numpy_rollout", "run_benchmark"]
+
+D = BenchSpec()
 
 #: ``jax.monitoring`` event of a persistent compilation cache hit.
 CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
@@ -306,10 +318,10 @@ def _schedule_timings(sc, gains, real, horizon: float, settle: float, knots: int
             "schedule_value_and_grad_s": grad_s, "schedule_grad_over_forward": grad_s / forward_s}
 
 
-def run_benchmark(batches=(1, 64, 1024), horizon: float = 4.0, dtype: str = "float64",
-                  repeats: int = 2, numpy_steps: int = 2000, grad: bool = True,
-                  progress=None, direct_disturbance: bool = False,
-                  schedule_knots: int = 16) -> list[dict]:
+def run_benchmark(batches=D.batch, horizon: float = D.horizon, dtype: str = D.dtype,
+                  repeats: int = 2, numpy_steps: int = 2000, grad: bool = D.grad,
+                  progress=None, direct_disturbance: bool = D.direct_disturbance,
+                  schedule_knots: int = D.schedule_knots) -> list[dict]:
     """One result dict per batch size (keys in the module docs).
 
     Args:
@@ -449,3 +461,59 @@ def run_benchmark(batches=(1, 64, 1024), horizon: float = 4.0, dtype: str = "flo
             f"{res['study_realization_steps_per_s']:,.0f}")
         out.append(res)
     return out
+
+
+def _line(r: dict) -> str:
+    """The one-line summary of a batch size's result."""
+    line = (f"batch {r['batch']:5d}: {r['forward_realization_steps_per_s'] / 1e6:7.3f} M "
+            f"realization-steps/s ({r['speedup_vs_numpy']:,.0f}x NumPy), forward "
+            f"{r['forward_s']:.2f} s on {r['devices']} device(s), compile "
+            f"{r['compile_s']:.1f} s (warm {r['compile_warm_s']:.1f} s); study "
+            f"{r['study_realization_steps_per_s'] / 1e6:.3f} M/s "
+            f"({r['study_over_forward']:.0%} of forward, disturbance by "
+            f"{r['study_disturbance']})")
+    if "value_and_grad_s" in r:
+        mb = (r["grad_peak_bytes"] or 0) / 2**20
+        line += (f", value_and_grad {r['value_and_grad_s']:.2f} s "
+                 f"({r['grad_over_forward']:.2f}x), grad peak {mb:.0f} MiB, grad "
+                 f"compile {r['grad_compile_s']:.1f} s (warm "
+                 f"{r['grad_compile_warm_s']:.1f} s from the export cache, "
+                 f"{r['grad_compile_warm_retrace_s']:.1f} s retraced)")
+    if "schedule_grad_compile_s" in r:
+        line += (f"; {r['schedule_knots']}-knot schedule: gradient "
+                 f"{r['schedule_grad_over_forward']:.2f}x its forward, compile "
+                 f"{r['schedule_grad_compile_s']:.1f} s (warm "
+                 f"{r['schedule_grad_compile_warm_s']:.1f} s)")
+    return line
+
+
+def bench_job(spec: BenchSpec | None = None, /, **fields) -> list[dict]:
+    """Run the whole job: ``spec`` (default ``BenchSpec()``, with ``fields`` replaced) on
+    ``host_devices`` CPU devices (:func:`~vntsmc_cli._jax_setup.use_host_devices`, before
+    JAX creates its backend), ``bench.json`` in ``spec.out``, a line per batch size on
+    stdout (``spec.json``: its JSON object instead), progress on stderr.
+
+    Returns:
+        The results (:func:`run_benchmark`).
+    """
+    spec = replace(spec or D, **fields)
+    spec.check()
+    asked = use_host_devices(spec.host_devices)
+    want = (os.cpu_count() or 1) if spec.host_devices is None else spec.host_devices
+    if asked and jax.default_backend() == "cpu" and jax.device_count() != want:
+        print(f"note: JAX was initialized before --host-devices could take effect: "
+              f"{jax.device_count()} device(s), not {want}", file=sys.stderr)
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    results = run_benchmark(tuple(spec.batch), spec.horizon, spec.dtype, grad=spec.grad,
+                            progress=log, direct_disturbance=spec.direct_disturbance,
+                            schedule_knots=spec.schedule_knots)
+    out = Path(spec.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.json").write_text(json.dumps(results, indent=2) + "\n")
+    for r in results:
+        print(json.dumps(r) if spec.json else _line(r))
+    print(f"wrote {out / 'bench.json'}", file=sys.stderr)
+    return results

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -25,6 +26,7 @@ import numpy as np
 from vntsmc_jax import (
     MetricsConfig,
     gains_to_dict,
+    load_gains,
     paper,
     program_key,
     require_float64,
@@ -32,16 +34,22 @@ from vntsmc_jax import (
 )
 from vntsmc_jax.io import dumps
 
+from .specs import ReproduceSpec
+
 __all__ = [
     "ACCEPTABLE_ERROR",
     "CLAIMS",
     "CHATTER_THRESHOLD",
     "Claim",
+    "ReproduceSpec",
     "controller_metrics",
     "deterministic_window",
     "evaluate_claims",
+    "reproduce_job",
     "run_reproduction",
 ]
+
+D = ReproduceSpec()
 
 #: "Acceptable level" of tracking error after 1.5 s (rad): the paper calls NTSMC1's
 #: 0.07 rad not acceptable, so the threshold must lie below it.
@@ -313,8 +321,8 @@ def _metrics_of(run) -> dict:
                               divergence_time=float(run["divergence_time"]), u_raw=run["u_raw"])
 
 
-def run_reproduction(out="results/reproduce", horizon: float = 6.0, extra_gains=None,
-                     variants: bool = True, figures: bool = True, log=print) -> dict:
+def run_reproduction(out=D.out, horizon: float = D.horizon, extra_gains=None,
+                     variants: bool = D.variants, figures: bool = True, log=print) -> dict:
     """Simulate the paper's study and write npz files, figures and the report.
 
     Args:
@@ -495,3 +503,28 @@ def _markdown(rep: dict) -> str:
     L.append(f"- *lost tracking*: first sample with max |e_i| > {LOST_TRACKING} rad.")
     return "\n".join(L) + "\n"
 
+
+
+def reproduce_job(spec: ReproduceSpec | None = None, /, **fields) -> dict:
+    """Run the whole job: :func:`run_reproduction` of ``spec`` (default
+    ``ReproduceSpec()``, with ``fields`` replaced), the gains files of ``spec.gains`` among
+    the controllers (named by their upper-case file stems), then the claims' table.
+
+    Returns:
+        The report (:func:`run_reproduction`).
+    """
+    spec = replace(spec or D, **fields)
+    spec.check(paper.SAMPLING_PERIOD)
+    extra = {}
+    for path in spec.gains:
+        name = Path(path).stem.upper()
+        extra[name if name not in extra else f"{name}{len(extra)}"] = load_gains(path, n=2)
+    t0 = time.perf_counter()
+    print(f"vntsmc reproduce: {spec.horizon:g} s, output in {spec.out}")
+    rep = run_reproduction(spec.out, spec.horizon, extra_gains=extra, variants=spec.variants)
+    print()
+    print("claim".ljust(60), "holds")
+    for c in rep["claims"]:
+        print(c["key"].ljust(60), "yes" if c["holds"] else "NO")
+    print(f"done in {time.perf_counter() - t0:.1f} s; see {Path(spec.out) / 'report.md'}")
+    return rep

@@ -1,14 +1,24 @@
-"""The jobs' specs: every option of ``vntsmc tune`` and ``vntsmc tune-compare`` with its
-default, each once.
+"""The jobs' specs: every option of ``vntsmc tune``, ``tune-compare``, ``study``,
+``reproduce`` and ``bench`` with its default, each once.
 
 The command line builds its flags from these fields (``budget_evals`` is
-``--budget-evals``, :func:`flag`) and the jobs (:mod:`vntsmc_cli.jobs.tune`,
-:mod:`vntsmc_cli.jobs.compare`) run them.  This module imports no JAX, so ``vntsmc --help``
+``--budget-evals``, :func:`flag`), notebooks and config files fill them in, and the jobs
+(:mod:`vntsmc_cli.jobs.tune`, :mod:`~vntsmc_cli.jobs.compare`,
+:mod:`~vntsmc_cli.jobs.study`, :mod:`~vntsmc_cli.jobs.reproduce`,
+:mod:`~vntsmc_cli.jobs.bench`) run them.  This module imports no JAX, so ``vntsmc --help``
 stays fast.
+
+>>> StudySpec(realizations=0).check()
+Traceback (most recent call last):
+...
+ValueError: --realizations must be >= 1
+>>> BenchSpec().batch, ReproduceSpec().horizon
+((1, 64, 1024), 6.0)
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,7 +26,8 @@ from tuning.defaults import SPLIT_SIZES, STRESS_FACTOR
 
 __all__ = ["CONSTANT_SHARE", "DEFAULT_BUDGET_EVALS", "DEFAULT_COMPARE_BUDGET",
            "DEFAULT_COMPARE_METHODS", "DEFAULT_FORM", "DEFAULT_SCHEDULE", "FORMS",
-           "SCHEDULE_COMPARE_METHODS", "CompareSpec", "TuneSpec", "flag"]
+           "SCHEDULE_COMPARE_METHODS", "BenchSpec", "CompareSpec", "ReproduceSpec",
+           "StudySpec", "TuneSpec", "flag"]
 
 #: Default search budget of ``vntsmc tune`` in evaluation units (forward rollouts of the
 #: training batch; a candidate with its gradient costs ``tuning.driver.GRAD_COST``), shared
@@ -98,3 +109,95 @@ class TuneSpec:
     distributed: bool = False
     progress: bool = True
     figures: bool = True
+
+
+def _check_host_devices(count: int | None) -> None:
+    if count is not None and count < 1:
+        raise ValueError(f"{flag('host_devices')} must be >= 1")
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """Every option of the study job, each default once (its use:
+    :func:`~vntsmc_cli.jobs.study.study_job`; the flags of ``vntsmc study`` are these names
+    with dashes, ``controllers`` and ``gains`` repeated ``--controller`` and ``--gains``)."""
+
+    plant: str = "arm"  # a registered scenario
+    config: str | None = None  # uncertainty file (.toml or .json); None: the scenario's default
+    controllers: tuple = ()  # scenario controllers; () and no gains: all of them
+    gains: tuple = ()  # gains files, each named by its file stem
+    realizations: int = 1024
+    seed: int = 0
+    horizon: float | None = None  # None: the scenario's study horizon
+    settle_time: float | None = None  # None: the scenario's, or half a horizon given
+    tolerance: float = 0.01
+    chunk: int = 256  # realizations per compiled call and per checkpointed chunk
+    bands: int = 128  # realizations of the band figures (0: none)
+    out: str | Path = "results/study"
+    resume: bool = False
+    host_devices: int | None = None  # None: the CPU cores (1 per process when distributed)
+    distributed: bool = False
+
+    def check(self) -> None:
+        """Refuse (``ValueError`` naming the option) a horizon, settle time or tolerance
+        that is not a finite number in its range, a count below 1, before anything starts."""
+        finite = {"horizon": (self.horizon, "> 0"), "settle_time": (self.settle_time, ">= 0"),
+                  "tolerance": (self.tolerance, "> 0")}
+        for option, (value, rng) in finite.items():
+            if value is None:
+                continue
+            ok = math.isfinite(value) and (value > 0 if rng == "> 0" else value >= 0)
+            if not ok:
+                raise ValueError(f"{flag(option)} must be a finite number {rng}, got {value:g}")
+        for option in ("realizations", "chunk"):
+            if getattr(self, option) < 1:
+                raise ValueError(f"{flag(option)} must be >= 1")
+        _check_host_devices(self.host_devices)
+
+
+@dataclass(frozen=True)
+class ReproduceSpec:
+    """Every option of the reproduction job, each default once (its use:
+    :func:`~vntsmc_cli.jobs.reproduce.reproduce_job`; the flags of ``vntsmc reproduce``
+    are these names with dashes, ``gains`` a repeated ``--gains``, ``variants`` off with
+    ``--no-variants``)."""
+
+    out: str | Path = "results/reproduce"
+    horizon: float = 6.0  # simulated seconds (the paper shows 6 s)
+    gains: tuple = ()  # gains files simulated too, each named by its file stem
+    variants: bool = True  # the SPEC-option and varsigma variants section
+
+    def check(self, sampling_period: float) -> None:
+        """Refuse a horizon that is not a finite number of seconds > 0, or that holds fewer
+        than the two samples the report's metrics need (``ValueError`` naming the option)."""
+        horizon, option = self.horizon, flag("horizon")
+        if not (math.isfinite(horizon) and horizon > 0):
+            raise ValueError(f"{option} must be a finite number > 0, got {horizon:g}")
+        if round(horizon / sampling_period) < 2:
+            raise ValueError(f"{option} must be at least {2 * sampling_period:g} s (two "
+                             f"samples of {sampling_period * 1e3:g} ms), got {horizon:g}")
+
+
+@dataclass(frozen=True)
+class BenchSpec:
+    """Every option of the benchmark job, each default once (its use:
+    :func:`~vntsmc_cli.jobs.bench.bench_job`; the flags of ``vntsmc bench`` are these names
+    with dashes, ``grad`` off with ``--no-grad``)."""
+
+    batch: tuple = (1, 64, 1024)  # batch sizes
+    horizon: float = 4.0  # simulated seconds (8000 steps at 0.5 ms)
+    dtype: str = "float64"
+    grad: bool = True  # time value_and_grad too
+    direct_disturbance: bool = False  # the disturbance evaluated at every RK4 stage
+    schedule_knots: int = 16  # the tuner's gradient of a K-knot time schedule (0: skip)
+    json: bool = False  # one JSON object per configuration on stdout, nothing else
+    out: str | Path = "results/bench"  # where bench.json is written
+    host_devices: int | None = None  # None: the CPU cores
+
+    def check(self) -> None:
+        """Refuse (``ValueError`` naming the option) a count out of its range."""
+        if any(b < 1 for b in self.batch):
+            raise ValueError(f"{flag('batch')} sizes must be >= 1")
+        if self.schedule_knots < 0:
+            raise ValueError(f"{flag('schedule_knots')} must be >= 0")
+        _check_host_devices(self.host_devices)

@@ -24,6 +24,7 @@ import math
 import os
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -36,10 +37,13 @@ from vntsmc_jax import batch_mesh, padded_size, summarize
 from vntsmc_jax.distributed import gather, process_info, sample_global
 from vntsmc_jax.io import atomic_write_bytes, atomic_write_npz, dumps
 
+from .specs import StudySpec, flag
 from .study_store import StudyStore, free_disk, npz_bytes
 
-__all__ = ["StudyResult", "StudySize", "available_memory", "run_study", "save_study",
-           "study_config", "study_size"]
+__all__ = ["StudyResult", "StudySize", "StudySpec", "available_memory", "run_study",
+           "save_study", "study_config", "study_job", "study_size"]
+
+D = StudySpec()
 
 
 class StudyResult(NamedTuple):
@@ -227,9 +231,10 @@ def _resume_plan(store, study: dict, resume: bool, info, check=None) -> set[str]
     return set(plan["done"])
 
 
-def run_study(scenario, controllers: dict, uncertainty, *, num: int = 1024, seed: int = 0,
-              horizon: float = 4.0, config: vj.MetricsConfig = vj.MetricsConfig(),
-              chunk: int = 256, band_subset: int = 128, band_every: int = 10,
+def run_study(scenario, controllers: dict, uncertainty, *, num: int = D.realizations,
+              seed: int = D.seed, horizon: float = 4.0,
+              config: vj.MetricsConfig = vj.MetricsConfig(), chunk: int = D.chunk,
+              band_subset: int = D.bands, band_every: int = 10,
               progress: Callable[[str], None] | None = print, mesh=None,
               checkpoint=None, resume: bool = False) -> StudyResult | None:
     """Run every controller (``{name: gains}``) over realizations ``0 .. num-1``.
@@ -369,3 +374,62 @@ def save_study(result: StudyResult, out_dir) -> list[Path]:
         paths += plot_bands(result.bands, out, result.info)
     paths.append(plot_metric_boxes(result.metrics, out / "metrics_boxplots.png", result.info))
     return paths
+
+
+def study_job(spec: StudySpec | None = None, /, label: str = "", **fields) -> int:
+    """Run the whole job: the study of ``spec`` (default ``StudySpec()``, with ``fields``
+    replaced), its files and figures in ``spec.out``, progress lines prefixed by ``label``.
+
+    Every controller (``controllers``, the gains files of ``gains``; neither: every
+    controller of the scenario) over ``realizations`` of the scenario's default uncertainty
+    model or the one of ``config``; the horizon and settle time default to the scenario's
+    study defaults (a horizon given without a settle time: settle at half of it).
+
+    Returns:
+        The exit status (0).
+    """
+    spec = replace(spec or D, **fields)
+    spec.check()
+    sc = vj.get_scenario(spec.plant)
+    default_horizon, default_settle = sc.study_defaults()
+    horizon = default_horizon if spec.horizon is None else spec.horizon
+    if round(horizon / sc.sampling_period) < 1:
+        raise ValueError(f"{flag('horizon')} must be at least one sampling period of "
+                         f"{spec.plant} ({sc.sampling_period:g} s), got {horizon:g}")
+    settle = spec.settle_time
+    if settle is None:
+        settle = default_settle if horizon == default_horizon else horizon / 2
+    unc = (vj.load_uncertainty(spec.config, sc) if spec.config else vj.default_uncertainty(sc))
+    controllers = {}
+    for name in spec.controllers or ([] if spec.gains else list(sc.gains)):
+        controllers[name] = sc.resolve_gains(name)
+    for path in spec.gains:
+        controllers[Path(path).stem] = vj.load_gains(path, n=sc.plant.n)
+
+    def say(line: str) -> None:
+        print(f"{label}{line}", flush=True)
+
+    say(f"study: {spec.plant}, {spec.realizations} realizations x {len(controllers)} "
+        f"controllers, {horizon:g} s, seed {spec.seed}, {jax.device_count()} device(s) on "
+        f"{jax.process_count()} process(es)"
+        + ("" if jax.process_index() == 0 else "; process 0 writes the outputs"))
+    res = run_study(sc, controllers, unc, num=spec.realizations, seed=spec.seed,
+                    horizon=horizon, config=vj.MetricsConfig(settle, spec.tolerance),
+                    chunk=spec.chunk, band_subset=spec.bands, progress=say,
+                    checkpoint=spec.out, resume=spec.resume)
+    if res is None:  # not process 0
+        say("done")
+        return 0
+    paths = save_study(res, spec.out)
+    StudyStore(spec.out).remove()
+    say(f"wall time {res.wall_time:.1f} s")
+    for name, s in res.summary.items():
+        med = s["metrics"]["rms_error_settled"]["median"]
+        failed = (f"failed {s['failed_fraction']:6.1%} (diverged {s['diverged_fraction']:.1%}, "
+                  f"lost tracking {s['lost_fraction']:.1%})" if "failed" in s
+                  else f"diverged {s['diverged_fraction']:6.1%}")
+        say(f"  {name:10s} {failed}  median RMS error after settle "
+            f"{json.dumps([round(v, 4) for v in med]) if med else 'n/a'}")
+    for p in paths:
+        say(f"wrote {p}")
+    return 0
