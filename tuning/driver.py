@@ -29,6 +29,8 @@
   (``method.init`` from the best validated θ with the seed ``seed + 7919 r`` for the
   ``r``-th restart; the same when the method says it is ``done``), so a search uses its
   whole budget.  A restart is logged in the checkpoint and replayed on resume.
+  (:class:`Validation`: when and how; :class:`Budget`: what is left; :class:`Checkpoint`:
+  what is kept.)
 * **stopping**: budget, ``max_queries``, the method's ``done``, patience, or Ctrl-C
   (``KeyboardInterrupt`` from the evaluator or the callback: the checkpoint is written and
   the best so far returned with ``interrupted=True``).
@@ -65,8 +67,8 @@ from .defaults import GRAD_COST
 from .methods.base import Evaluator, Method, Query, Result, finite_rows, make_result
 from .progress import default_meter
 
-__all__ = ["GRAD_COST", "RESTART_SEED_STEP", "Budget", "Checkpoint", "ReplayError", "RunResult",
-           "checkpoint_path", "query_cost", "run_method"]
+__all__ = ["GRAD_COST", "RESTART_SEED_STEP", "Budget", "Checkpoint", "Clock", "ReplayError",
+           "RunResult", "Validation", "checkpoint_path", "query_cost", "run_method"]
 
 FORMAT = 1
 #: The r-th restart re-initializes the method with ``seed + RESTART_SEED_STEP * r``.
@@ -319,6 +321,57 @@ class Checkpoint:
         atomic_write_text(self.path, dumps({**self.header, "log": log, "book": book.to_json()}))
 
 
+class Clock:
+    """The run's wall seconds in the book: a resumed run's seconds plus this process's
+    since the clock started; :meth:`tick` writes them."""
+
+    def __init__(self, book: _Book):
+        self.book, self.wall0, self.t0 = book, book.wall_seconds, time.perf_counter()
+
+    def tick(self) -> None:
+        self.book.wall_seconds = self.wall0 + time.perf_counter() - self.t0
+
+
+class Validation:
+    """Best-by-validation (module docs): when the incumbent is validated, and what a
+    validation records in the book.
+
+    The incumbent is validated when its training objective is finite, it is not the θ
+    validated last, and ``every`` queries have passed since the last validation (or none
+    has been, or it is the ``final`` one); a finite validation objective below the best
+    makes it the best, anything else counts towards the patience (``book.stale``).  Its
+    seconds are ``validation_seconds``, not search time; ``agree`` makes every process
+    take process 0's objective.
+    """
+
+    def __init__(self, evaluator: Evaluator, agree: Callable, every: int, clock: Clock):
+        self.evaluator, self.agree, self.every, self.clock = evaluator, agree, every, clock
+
+    def due(self, book: _Book, theta, train: float, final: bool = False) -> bool:
+        return (math.isfinite(train)
+                and (book.validated is None or not np.array_equal(theta, book.validated))
+                and (final or book.last_val_query < 0
+                     or book.queries - book.last_val_query >= self.every))
+
+    def run(self, book: _Book, theta, train: float) -> None:
+        t = time.perf_counter()
+        v = float(self.agree(float(self.evaluator.validate(theta))))
+        book.validation_seconds += time.perf_counter() - t
+        book.validated, book.last_val_query = np.array(theta, dtype=float), book.queries
+        if math.isfinite(v) and not v >= book.best_val:  # best_val NaN before the first
+            book.best_theta, book.best_val, book.best_train = np.array(theta), v, train
+            book.stale = 0
+        else:
+            book.stale += 1
+        self.clock.tick()
+        book.event("validate", train, v)
+
+    def offer(self, book: _Book, theta, train: float, final: bool = False) -> None:
+        """Validate the incumbent ``theta`` (training objective ``train``) if it is due."""
+        if self.due(book, theta, train, final):
+            self.run(book, theta, train)
+
+
 def _one_process(value):
     """``agree`` of a single-process run: every decision is this process's."""
     return value
@@ -387,32 +440,10 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *,
     book, log = _Book(theta0), []
     if resume:
         state, book, log = checkpoint.resume(method, state, theta0, seed) or (state, book, log)
-    wall0, t0 = book.wall_seconds, time.perf_counter()
+    clock = Clock(book)
+    validation = Validation(evaluator, agree, validate_every, clock)
     compiled: set[tuple[int, bool]] = set()
     cost: dict[tuple[int, bool], float] = {}  # seconds of the last query of each shape
-
-    def clock():
-        book.wall_seconds = wall0 + time.perf_counter() - t0
-
-    def validate(theta, train):
-        t = time.perf_counter()
-        v = float(agree(float(evaluator.validate(theta))))
-        book.validation_seconds += time.perf_counter() - t
-        book.validated, book.last_val_query = np.array(theta, dtype=float), book.queries
-        if math.isfinite(v) and not v >= book.best_val:  # best_val NaN before the first
-            book.best_theta, book.best_val, book.best_train = np.array(theta), v, train
-            book.stale = 0
-        else:
-            book.stale += 1
-        clock()
-        book.event("validate", train, v)
-
-    def due(theta, train, final=False):
-        return (math.isfinite(train)
-                and (book.validated is None or not np.array_equal(theta, book.validated))
-                and (final or book.last_val_query < 0
-                     or book.queries - book.last_val_query >= validate_every))
-
     if not progress:
         meter = default_meter(False)  # nothing, even where a meter was passed
     elif meter is None:
@@ -461,13 +492,12 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *,
             log.append(_entry(query, result))
             book.count(query, result, units)
             just_restarted = False
-            clock()
+            clock.tick()
             theta, train = method.incumbent(state)
             if train < book.last_train:
                 book.last_train = float(train)
                 book.event("improve", float(train))
-            if due(theta, train):
-                validate(theta, float(train))
+            validation.offer(book, theta, float(train))
             if checkpoint.active and book.queries % checkpoint_every == 0:
                 checkpoint.save(log, book)
             bar.update(budget.shown(book) - bar.n)
@@ -481,16 +511,15 @@ def run_method(method: Method, evaluator: Evaluator, theta0, *,
                           "diagnostics": diag})
     except KeyboardInterrupt:
         stop, interrupted = "interrupted", True
-    clock()
+    clock.tick()
     checkpoint.save(log, book)
     try:  # the end validation (not checkpointed); a second Ctrl-C skips it
         theta, train = method.incumbent(state)
-        if due(theta, float(train), final=True):
-            validate(theta, float(train))
+        validation.offer(book, theta, float(train), final=True)
     except KeyboardInterrupt:
         interrupted, stop = True, "interrupted"
     bar.close()
-    clock()
+    clock.tick()
     return RunResult(book.best_theta.copy(), book.best_val, book.best_train, book.evaluations,
                      book.queries, book.gradient_evaluations, book.compile_seconds,
                      book.eval_seconds, book.method_seconds, book.validation_seconds,
