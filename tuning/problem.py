@@ -34,6 +34,7 @@ from vntsmc_jax import (
 )
 from vntsmc_jax.uncertainty import Realizations
 
+from .defaults import tuning_defaults
 from .objective import Weights, batch_objective, loss_terms, metrics_config, risk_weights
 from .parameterization import Parameterization, to_gains
 
@@ -153,7 +154,7 @@ class TuningProblem:
             :func:`~vntsmc_jax.sample_realizations` with different keys.
         weights: objective :class:`~tuning.objective.Weights`.
         train_horizon, validate_horizon: seconds (default: the scenario's
-            :meth:`~vntsmc_jax.Scenario.tuning_defaults`, the arm's 2 s and 4 s).
+            :func:`~tuning.defaults.tuning_defaults`, the arm's 2 s and 4 s).
         gradient: :class:`GradientOptions`.
         chunk: realizations per forward evaluation call (bounded memory).
         measurement_noise: give the loops the measurement stage
@@ -169,7 +170,7 @@ class TuningProblem:
                  train_horizon: float | None = None, validate_horizon: float | None = None,
                  gradient: GradientOptions = GradientOptions(), chunk: int = 64,
                  measurement_noise: bool = False, export_cache=None):
-        th, vh, _ = scenario.tuning_defaults()
+        th, vh, _ = tuning_defaults(scenario)
         train_horizon = th if train_horizon is None else train_horizon
         validate_horizon = vh if validate_horizon is None else validate_horizon
         self.scenario, self.par, self.weights = scenario, par, weights.check()

@@ -41,6 +41,7 @@ from vntsmc_jax.io import atomic_write_text, read_config
 from vntsmc_jax.uncertainty import uncertainty_from_dict
 
 from .baseline import continuation
+from .defaults import tuning_defaults
 from .driver import RESTART_SEED_STEP, RunResult, run_method
 from .evaluator import ProblemEvaluator
 from .methods import METHODS
@@ -148,7 +149,7 @@ def default_horizons(scenario, cfg: dict | None = None) -> tuple[float, float, f
     (2.0, 4.0, 0.5)
     """
     cfg = cfg or {}
-    th, vh, st = scenario.tuning_defaults()
+    th, vh, st = tuning_defaults(scenario)
     st = cfg.get("weights", {}).get("settle_time", st)
     return (float(cfg.get("train_horizon", th)), float(cfg.get("validate_horizon", vh)),
             float(st))

@@ -1,6 +1,9 @@
-"""The paper's 2-DOF study, section 4: plant, reference, initial state, gains.
+"""The paper's 2-DOF study, section 4: its arm, controllers and closed loops.
 
-``docs/equations.md`` §6.
+``docs/equations.md`` §6.  The plant, parameters, reference, initial state, limits and the
+four controllers (53)-(56) are the ``"arm"`` scenario's (:mod:`vntsmc_jax.scenarios.arm`,
+re-exported here); :func:`closed_loop`, :func:`arguments` and :func:`controller_for` are
+its :class:`~vntsmc_jax.scenarios.Scenario` methods with the paper's options by name.
 
 The array constants (:data:`TRUE_PARAMS`, :data:`MODEL_PARAMS`, :data:`X0`, :data:`GAINS`,
 :data:`SCENARIO`) are built on first use, in the precision JAX runs in at that moment
@@ -14,20 +17,11 @@ builds no array and starts no JAX backend.
 
 from __future__ import annotations
 
-import functools
-
-import jax
-import jax.numpy as jnp
-
-from ._controllers import controller_for as _controller_for
-from ._gains import avntsmc_gains, ntsmc_gains
-from ._plant import PlantState
-from ._reference import sinusoid
 from ._rollout import ClosedLoop
-from ._scenario import Scenario, TuningDefaults
-from .plants import arm2dof as _arm
-from .plants.arm2dof import ArmParams, arm_payload, two_link_arm
-from .uncertainty import Noise, ParamSpread, Payload, Sinusoid, Uncertainty
+from .plants import arm2dof as _arm2dof
+from .plants.arm2dof import two_link_arm
+from .scenarios import arm as _arm
+from .scenarios.arm import CONTROLLERS, SAMPLING_PERIOD, SATURATION, UNCERTAINTY, reference
 
 __all__ = [
     "CONTROLLERS",
@@ -45,60 +39,28 @@ __all__ = [
     "reference",
 ]
 
-#: Sampling period Ts (s).
-SAMPLING_PERIOD = 5e-4
-#: Torque limit on each joint (N·m).
-SATURATION = 80.0
-
-# The array constants below are declared only: each is built on first use by ``__getattr__``
-# (see the end of this module).
-#: The simulated arm (section 4): :data:`vntsmc_jax.plants.PAPER_TRUE_PARAMS`.
-TRUE_PARAMS: ArmParams
-#: What the controller believes, k4 = 97: :data:`vntsmc_jax.plants.PAPER_MODEL_PARAMS`.
-MODEL_PARAMS: ArmParams
-#: Initial state (52): q0 = [0.5, 0.5], q0' = [2.2, 0].
-X0: PlantState
-#: The four controllers of the study: (53)-(56), by name.
-GAINS: dict
-#: The paper's study as a :class:`~vntsmc_jax.scenarios.Scenario`.
-SCENARIO: Scenario
-
-_common = dict(p=9, q=5, lam=1.0, varsigma=1e-3, n=2)
-#: The four controllers of the study, (53)-(56): the keys of :data:`GAINS`.
-CONTROLLERS = ("NTSMC1", "NTSMC2", "NTSMC3", "AVNTSMC")
+#: The lazy constants: the arm scenario's, and (as before) the arm plant's paper params.
+_LAZY = {
+    **{name: lambda name=name: _arm.constant(name) for name in _arm.BUILDERS},
+    "PAPER_TRUE_PARAMS": lambda: _arm2dof.PAPER_TRUE_PARAMS,
+    "PAPER_MODEL_PARAMS": lambda: _arm2dof.PAPER_MODEL_PARAMS,
+}
 
 
-def _gains() -> dict:
-    """The four controllers of the study: (53)-(56)."""
-    return {
-        "NTSMC1": ntsmc_gains(b1=0.8, b2=1.8, b3=0.09, **_common),
-        "NTSMC2": ntsmc_gains(b1=2.4, b2=5.4, b3=0.27, **_common),
-        "NTSMC3": ntsmc_gains(b1=7.2, b2=16.2, b3=0.8, **_common),
-        "AVNTSMC": avntsmc_gains(
-            d1=[10.0, 1.8], d2=[17.0, 2.0], d3=[1e-3, 1e-3],
-            b1_0=[1.0, 0.1], b2_0=[1.0, 0.1], b3_0=[0.1, 0.1], **_common,
-        ),
-    }
-
-
-def _x0() -> PlantState:
-    """Initial state (52): q0 = [0.5, 0.5], q0' = [2.2, 0]."""
-    return PlantState(jnp.asarray([0.5, 0.5]), jnp.asarray([2.2, 0.0]))
-
-
-def reference(t):
-    """The desired trajectory (52): ``q_d = [sin πt, sin πt]``."""
-    return sinusoid(jnp.ones(2), jnp.pi * jnp.ones(2))(t)
+def _scenario():
+    return _arm.constant("SCENARIO")
 
 
 def controller_for(gains, plant=None, **options):
-    """The controller matching a gains pytree (NTSMC or AVNTSMC) on ``plant``."""
-    return _controller_for(gains, two_link_arm() if plant is None else plant, **options)
+    """The controller matching a gains pytree (NTSMC or AVNTSMC) on ``plant`` (default the
+    paper's arm): :meth:`Scenario.controller <vntsmc_jax.scenarios.Scenario.controller>`."""
+    return _scenario().controller(gains, plant=plant, **options)
 
 
 def closed_loop(name_or_gains="AVNTSMC", *, horizon=6.0, coriolis="paper", norm="2",
                 coriolis_velocity="measured", **config) -> ClosedLoop:
-    """The paper's closed loop for one of its controllers (or for given gains).
+    """The paper's closed loop for one of its controllers (or for given gains):
+    :meth:`Scenario.closed_loop <vntsmc_jax.scenarios.Scenario.closed_loop>` of the arm.
 
     Args:
         name_or_gains: ``"NTSMC1"`` ... ``"AVNTSMC"``, or a gains pytree.
@@ -107,100 +69,23 @@ def closed_loop(name_or_gains="AVNTSMC", *, horizon=6.0, coriolis="paper", norm=
             (defaults as there).
         **config: further :class:`~vntsmc_jax.ClosedLoop` options (integrator, substeps, ...).
     """
-    gains = _get("GAINS")[name_or_gains] if isinstance(name_or_gains, str) else name_or_gains
-    plant = two_link_arm(coriolis)
-    ctrl = controller_for(gains, plant, norm=norm, coriolis_velocity=coriolis_velocity)
-    config.setdefault("sampling_period", SAMPLING_PERIOD)
-    config.setdefault("saturation", SATURATION)
-    return ClosedLoop(plant, ctrl, reference, horizon=horizon, **config)
+    return _scenario().closed_loop(
+        name_or_gains, horizon=horizon, plant=two_link_arm(coriolis),
+        controller_options={"norm": norm, "coriolis_velocity": coriolis_velocity}, **config)
 
 
 def arguments(name_or_gains="AVNTSMC"):
-    """``(gains, true_params, model_params, x0)`` of the paper's study."""
-    gains = _get("GAINS")[name_or_gains] if isinstance(name_or_gains, str) else name_or_gains
-    return gains, _get("TRUE_PARAMS"), _get("MODEL_PARAMS"), _get("X0")
-
-
-#: The arm's default uncertainty model (``vntsmc study``, ``vntsmc tune``), starting from the
-#: paper's true params, with the paper's k4 = 97 model error kept in the controller's model:
-#: k1, k2, k3, k5 ±10 % and k4 ±20 % uniform (one factor each), a payload ``U(0, 0.2)`` kg on
-#: link 2 (P1), initial angles ±0.1 rad and rates ±0.2 rad/s uniform, a sinusoidal
-#: disturbance torque (amplitude ``U(0, [2, 1])`` N·m, 0.5-5 Hz), band-limited noise torque
-#: (σ = [0.5, 0.2] N·m, 20 Hz), no measurement noise.
-UNCERTAINTY = Uncertainty(
-    true_params=(ParamSpread("k1", 0.1), ParamSpread("k2", 0.1), ParamSpread("k3", 0.1),
-                 ParamSpread("k4", 0.2), ParamSpread("k5", 0.1)),
-    payload=Payload(0.2),
-    x1_spread=(0.1, 0.1),
-    x2_spread=(0.2, 0.2),
-    sinusoid=Sinusoid((2.0, 1.0), (0.5, 5.0), 1),
-    noise=Noise((0.5, 0.2), 20.0, 8),
-)
-
-
-def _scenario() -> Scenario:
-    return Scenario(
-        name="arm",
-        plant=two_link_arm(),
-        true_params=_get("TRUE_PARAMS"),
-        model_params=_get("MODEL_PARAMS"),
-        x0=_get("X0"),
-        reference=reference,
-        saturation=SATURATION,
-        sampling_period=SAMPLING_PERIOD,
-        horizon=6.0,
-        gains=dict(_get("GAINS")),
-        default_controller="AVNTSMC",
-        description="the paper's 2-DOF manipulator (48), k4 model error, ±80 N·m, Ts = 0.5 ms",
-        # NTSMC2 is the paper's NTSMC that tracks at 0.5 ms (``vntsmc reproduce``).
-        default_ntsmc="NTSMC2",
-        default_avntsmc="AVNTSMC",
-        uncertainty=UNCERTAINTY,
-        payload=arm_payload,
-        # The transient is over in ~1.5 s; 4 s shows two periods of the reference.
-        study_horizon=4.0,
-        study_settle_time=1.5,
-        tuning=TuningDefaults(train_horizon=2.0, validate_horizon=4.0, settle_time=0.5),
-        dof_names=("joint 1", "joint 2"),
-        x1_unit="rad",
-        u_unit="N·m",
-        error_limit=0.6,
-        # An error above 0.5 rad after the settle time: the arm does not track (a joint
-        # that spun round has not diverged, but it has lost the reference).
-        lost_error=0.5,
-    )
-
-
-#: The lazy constants declared above, each built by its function on first use.
-_BUILDERS = {
-    "TRUE_PARAMS": lambda: _arm.PAPER_TRUE_PARAMS,
-    "MODEL_PARAMS": lambda: _arm.PAPER_MODEL_PARAMS,
-    "X0": _x0,
-    "GAINS": _gains,
-    "SCENARIO": _scenario,
-    # Also reachable here, as before (imported names of this module).
-    "PAPER_TRUE_PARAMS": lambda: _arm.PAPER_TRUE_PARAMS,
-    "PAPER_MODEL_PARAMS": lambda: _arm.PAPER_MODEL_PARAMS,
-}
-
-
-@functools.cache
-def _built(name: str, x64: bool):
-    del x64  # a cache key only: float64 arrays while jax_enable_x64 is on, float32 otherwise
-    return _BUILDERS[name]()
-
-
-def _get(name: str):
-    """The constant ``name`` in the current precision, built on first use and cached."""
-    return _built(name, bool(jax.config.jax_enable_x64))
+    """``(gains, true_params, model_params, x0)`` of the paper's study:
+    :meth:`Scenario.arguments <vntsmc_jax.scenarios.Scenario.arguments>` of the arm."""
+    return _scenario().arguments(name_or_gains)
 
 
 def __getattr__(name: str):
     # PEP 562: ``paper.X0`` and the other array constants are built on first use.
-    if name in _BUILDERS:
-        return _get(name)
+    if name in _LAZY:
+        return _LAZY[name]()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_BUILDERS))
+    return sorted(set(globals()) | set(_LAZY))

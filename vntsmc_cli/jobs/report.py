@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .scenario_defaults import error_limit
+
 __all__ = ["plot_progress", "write_figures", "write_report"]
 
 
@@ -174,7 +176,7 @@ def write_figures(out, *, nominal_before, nominal_after, bands, scenario) -> Non
     names = scenario.dof_labels()
     xu = f" [{scenario.x1_unit}]" if scenario.x1_unit else ""
     uu = f" [{scenario.u_unit}]" if scenario.u_unit else ""
-    lim = scenario.error_limit
+    lim = error_limit(scenario)
     fig, axs = plt.subplots(2, n, figsize=(5.5 * n, 6), sharex=True, squeeze=False)
     for j in range(n):
         for tr, lab in ((nominal_before, "paper gains"), (nominal_after, "tuned")):

@@ -37,6 +37,7 @@ from vntsmc_jax import batch_mesh, padded_size, summarize
 from vntsmc_jax.distributed import gather, process_info, sample_global
 from vntsmc_jax.io import atomic_write_bytes, atomic_write_npz, dumps
 
+from .scenario_defaults import study_defaults
 from .specs import StudySpec, flag
 from .study_store import StudyStore, free_disk, npz_bytes
 
@@ -391,7 +392,7 @@ def study_job(spec: StudySpec | None = None, /, label: str = "", **fields) -> in
     spec = replace(spec or D, **fields)
     spec.check()
     sc = vj.get_scenario(spec.plant)
-    default_horizon, default_settle = sc.study_defaults()
+    default_horizon, default_settle = study_defaults(sc)
     horizon = default_horizon if spec.horizon is None else spec.horizon
     if round(horizon / sc.sampling_period) < 1:
         raise ValueError(f"{flag('horizon')} must be at least one sampling period of "

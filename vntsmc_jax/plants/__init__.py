@@ -18,9 +18,6 @@ from .spacecraft import (
 from .spacecraft import (
     spacecraft_params as spacecraft_params,
 )
-from .spacecraft import (
-    spacecraft_scenario as spacecraft_scenario,
-)
 
 # PAPER_TRUE_PARAMS and PAPER_MODEL_PARAMS are built on first use (importing builds no array).
 _LAZY = ("PAPER_MODEL_PARAMS", "PAPER_TRUE_PARAMS")

@@ -1,11 +1,13 @@
-"""What a scenario knows: a plant with its parameters, reference, limits, gains and defaults.
+"""What a scenario knows: a plant with its parameters, reference, limits and gains.
 
-A :class:`Scenario` bundles everything a study, a tuning run, a figure or the CLI needs
-to know about one system, so that no consumer tests ``scenario.name``: the default
-uncertainty model, the study and tuning horizons and settle times, the named gain
-presets and which of them is the default NTSMC and AVNTSMC, the names and units of the
-degrees of freedom, and any scenario-specific physics of the uncertainty model (the
-arm's payload).  The registry lives in :mod:`vntsmc_jax.scenarios`.
+A :class:`Scenario` bundles the physics of one system to control, so that no consumer
+tests ``scenario.name``: the plant and its true and model parameters, the reference and
+initial state, the input limit and sampling period, the default uncertainty model, the
+named gain presets and which of them is the default NTSMC and AVNTSMC, the names and units
+of the degrees of freedom, and any scenario-specific physics of the uncertainty model (the
+arm's payload).  What a job does with a scenario (a study's horizon, a tuning run's
+horizons, a figure's range) is the job's: :mod:`tuning.defaults`,
+``vntsmc_cli.jobs.scenario_defaults``.  The registry lives in :mod:`vntsmc_jax.scenarios`.
 """
 
 from __future__ import annotations
@@ -13,24 +15,16 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-from ._controllers import controller_for
-from ._plant import Plant, PlantState
-from ._programs import program_key
-from ._rollout import ClosedLoop
+from .._controllers import controller_for
+from .._plant import Plant, PlantState
+from .._programs import program_key
+from .._rollout import ClosedLoop
 
-__all__ = ["Scenario", "TuningDefaults"]
-
-
-class TuningDefaults(NamedTuple):
-    """Horizons of a tuning job [s]."""
-
-    train_horizon: float
-    validate_horizon: float
-    settle_time: float  # start of the objective's tracking window
+__all__ = ["Scenario"]
 
 
 class Scenario(NamedTuple):
-    """One system to control, with the defaults its users expect.
+    """One system to control.
 
     Attributes:
         name: registry key (``--plant`` value).
@@ -52,14 +46,11 @@ class Scenario(NamedTuple):
         payload: ``payload(params, mass, spec) -> params``, the physics of an uncertain
             payload of ``mass`` (spec: :class:`~vntsmc_jax.uncertainty.Payload`), or
             ``None`` when the scenario has none.
-        study_horizon, study_settle_time: defaults of ``vntsmc study`` [s].
-        tuning: :class:`TuningDefaults` of ``vntsmc tune``.
         dof_names: one label per degree of freedom (figures, reports).
         x1_unit, u_unit: units of ``x1`` and of the input.
-        error_limit: the y-range of error figures, in ``x1`` units.
         lost_error: tracking is **lost** when the error after the settle time exceeds
             this in some degree of freedom, in ``x1`` units (:func:`~vntsmc_jax.failures`;
-            ``None``: ten times ``error_limit``, or never lost without one).
+            ``None``: never lost).
     """
 
     name: str
@@ -78,13 +69,9 @@ class Scenario(NamedTuple):
     default_avntsmc: str | None = None
     uncertainty: Any = None
     payload: Callable | None = None
-    study_horizon: float | None = None
-    study_settle_time: float | None = None
-    tuning: TuningDefaults | None = None
     dof_names: tuple = ()
     x1_unit: str = ""
     u_unit: str = ""
-    error_limit: float | None = None
     lost_error: float | None = None
 
     # -- defaults derived from the fields -------------------------------------------------
@@ -100,23 +87,8 @@ class Scenario(NamedTuple):
         return tuple(f"DOF {i + 1}" for i in range(self.n))
 
     def lost_threshold(self) -> float | None:
-        """:attr:`lost_error`, else ten times :attr:`error_limit` (``None`` without either)."""
-        if self.lost_error is not None:
-            return float(self.lost_error)
-        return None if self.error_limit is None else 10.0 * float(self.error_limit)
-
-    def study_defaults(self) -> tuple[float, float]:
-        """``(horizon, settle_time)`` of a study: the fields, else the horizon and half of it."""
-        h = float(self.horizon if self.study_horizon is None else self.study_horizon)
-        return h, (h / 2 if self.study_settle_time is None else float(self.study_settle_time))
-
-    def tuning_defaults(self) -> TuningDefaults:
-        """The :attr:`tuning` field, else half the horizon for training and validation and a
-        tenth of it as settle time."""
-        if self.tuning is not None:
-            return TuningDefaults(*(float(v) for v in self.tuning))
-        T = float(self.horizon)
-        return TuningDefaults(T / 2, T / 2, T / 10)
+        """:attr:`lost_error` as a float (``None``: tracking is never lost)."""
+        return None if self.lost_error is None else float(self.lost_error)
 
     def preset(self, kind: str) -> str:
         """The name of the default ``"ntsmc"`` or ``"avntsmc"`` preset of this scenario.
@@ -134,10 +106,12 @@ class Scenario(NamedTuple):
         raise ValueError(f"scenario {self.name!r} has no {kind} gains preset; pass gains")
 
     # -- loops ----------------------------------------------------------------------------
-    def controller(self, gains, **options):
+    def controller(self, gains=None, *, plant=None, **options):
         """The controller (NTSMC or AVNTSMC) matching ``gains`` (a name in :attr:`gains`, a
-        pytree, or the default) on this plant."""
-        return controller_for(self.resolve_gains(gains), self.plant, **options)
+        pytree, or the default) on this plant (or on ``plant``, another structure of it);
+        ``options`` go to :func:`ntsmc`/:func:`avntsmc`."""
+        return controller_for(self.resolve_gains(gains), self.plant if plant is None else plant,
+                              **options)
 
     def closed_loop(self, gains=None, *, horizon=None, plant=None, controller_options=None,
                     **config) -> ClosedLoop:
@@ -147,9 +121,8 @@ class Scenario(NamedTuple):
         form); ``controller_options`` go to :func:`ntsmc`/:func:`avntsmc`;
         ``config`` to :class:`ClosedLoop`.
         """
-        gains = self.resolve_gains(gains)
         plant = self.plant if plant is None else plant
-        ctrl = controller_for(gains, plant, **(controller_options or {}))
+        ctrl = self.controller(gains, plant=plant, **(controller_options or {}))
         config.setdefault("sampling_period", self.sampling_period)
         config.setdefault("saturation", self.saturation)
         horizon = self.horizon if horizon is None and "num_steps" not in config else horizon

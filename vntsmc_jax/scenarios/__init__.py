@@ -1,8 +1,10 @@
-"""The registry of named scenarios (the CLI's ``--plant``).
+"""Scenarios, the physics of a system to control, and their registry (the CLI's ``--plant``).
 
-``get_scenario("arm")`` is the paper's 2-DOF study, ``get_scenario("spacecraft")`` a
-rigid spacecraft.  Add your own with :func:`register_scenario`; the built-in ones are
-listed here, explicitly (no registration by import side effect).
+:mod:`~vntsmc_jax.scenarios.base` holds :class:`Scenario`; :mod:`~vntsmc_jax.scenarios.arm`
+builds ``get_scenario("arm")``, the paper's 2-DOF arm, and
+:mod:`~vntsmc_jax.scenarios.spacecraft` ``get_scenario("spacecraft")``, a rigid
+spacecraft.  Add your own with :func:`register_scenario`; the built-in ones are listed
+here, explicitly (no registration by import side effect).
 
 >>> from vntsmc_jax.scenarios import get_scenario
 >>> sc = get_scenario("arm")
@@ -16,16 +18,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from . import paper as _paper
-from ._scenario import Scenario as Scenario
-from ._scenario import TuningDefaults as TuningDefaults
-from .plants.spacecraft import spacecraft_scenario as _spacecraft
+from . import arm as _arm
+from .base import Scenario as Scenario
+from .spacecraft import spacecraft_scenario as _spacecraft
 
-__all__ = ["SCENARIOS", "Scenario", "TuningDefaults", "get_scenario", "register_scenario"]
+__all__ = ["SCENARIOS", "Scenario", "get_scenario", "register_scenario"]
 
 #: name -> factory of the scenario.
 SCENARIOS: dict[str, Callable[[], Scenario]] = {
-    "arm": lambda: _paper.SCENARIO,
+    "arm": lambda: _arm.SCENARIO,
     "spacecraft": _spacecraft,
 }
 
