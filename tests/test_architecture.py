@@ -9,6 +9,9 @@ Three packages in layers, each importing only the ones below it::
 * no package imports another one's private modules or names (``_x``);
 * the import graph of the modules, function-level imports included, has no cycle
   (imports under ``if TYPE_CHECKING:`` do not run and are left out).
+* the subcommand modules of ``vntsmc_cli`` (``SUBCOMMANDS``) only parse arguments: at
+  their top level they import the job specs, ``join`` and each other, no library and
+  no JAX (the job is imported when its subcommand runs).
 
 ``docs/architecture.md`` draws the graph these tests keep.
 """
@@ -235,6 +238,51 @@ def test_libraries_name_no_cli_flag():
                     and FLAG.search(n.value)):
                 bad.append(f"{m}:{n.lineno} {n.value[:40]!r}")
     assert not bad, f"library strings naming a command-line flag: {bad}"
+
+
+def _top_level_imports(name: str):
+    """``(target, line)`` of the imports ``name`` runs when it is imported (not those in
+    its functions)."""
+    path, tree = modules()[name]
+    here = name.rpartition(".")[0]
+    todo = list(tree.body)
+    while todo:
+        node = todo.pop()
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        if isinstance(node, ast.If) and _type_checking(node):
+            todo.extend(node.orelse)
+            continue
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield a.name, node.lineno
+        elif isinstance(node, ast.ImportFrom):
+            base = here.split(".")[:len(here.split(".")) - node.level + 1] if node.level else []
+            target = ".".join(base + ([node.module] if node.module else [])) or node.module
+            for a in node.names:
+                sub = f"{target}.{a.name}"
+                yield (sub if sub in modules() else target), node.lineno
+        else:
+            todo.extend(ast.iter_child_nodes(node))
+
+
+def subcommand_modules() -> list[str]:
+    """The modules of ``vntsmc_cli.SUBCOMMANDS`` (read from the source)."""
+    for node in modules()["vntsmc_cli"][1].body:
+        targets = node.targets if isinstance(node, ast.Assign) else [getattr(node, "target", None)]
+        if "SUBCOMMANDS" in {getattr(t, "id", None) for t in targets}:
+            return sorted(module for module, _ in ast.literal_eval(node.value).values())
+    raise AssertionError("no SUBCOMMANDS in vntsmc_cli/__init__.py")
+
+
+def test_subcommand_modules_only_parse_arguments():
+    subs = subcommand_modules()
+    assert {"vntsmc_cli.study", "vntsmc_cli.tune", "vntsmc_cli.bench"} <= set(subs)
+    allowed = {"vntsmc_cli.jobs.specs", "vntsmc_cli.join", *subs}
+    bad = [f"{m}:{line} imports {target}" for m in subs for target, line in _top_level_imports(m)
+           if (_package(target) in LAYERS and target not in allowed)
+           or _package(target) in ("jax", "jaxlib", "numpy", "matplotlib")]
+    assert not bad, f"a subcommand module imports more than argument parsing: {bad}"
 
 
 @pytest.mark.parametrize("edges, expect", [

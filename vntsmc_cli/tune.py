@@ -6,10 +6,8 @@ from __future__ import annotations
 
 import argparse
 
-from tuning.defaults import GRAD_COST
-
 from . import join as _join
-from .jobs.specs import DEFAULT_BUDGET_EVALS, FORMS, TuneSpec
+from .jobs.specs import DEFAULT_BUDGET_EVALS, FORMS, GRAD_COST, TuneSpec
 
 D = TuneSpec()
 

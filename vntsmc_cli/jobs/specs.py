@@ -22,15 +22,15 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from tuning.defaults import SPLIT_SIZES, STRESS_FACTOR
+from tuning.defaults import GRAD_COST, SPLIT_SIZES, STRESS_FACTOR
 
 __all__ = ["CONSTANT_SHARE", "DEFAULT_BUDGET_EVALS", "DEFAULT_COMPARE_BUDGET",
-           "DEFAULT_COMPARE_METHODS", "DEFAULT_FORM", "DEFAULT_SCHEDULE", "FORMS",
+           "DEFAULT_COMPARE_METHODS", "DEFAULT_FORM", "DEFAULT_SCHEDULE", "FORMS", "GRAD_COST",
            "SCHEDULE_COMPARE_METHODS", "BenchSpec", "CompareSpec", "ReproduceSpec",
            "StudySpec", "TuneSpec", "flag"]
 
 #: Default search budget of ``vntsmc tune`` in evaluation units (forward rollouts of the
-#: training batch; a candidate with its gradient costs ``tuning.driver.GRAD_COST``), shared
+#: training batch; a candidate with its gradient costs :data:`GRAD_COST`), shared
 #: by the stages and methods it runs (compilation, the ς widening, validation, test and
 #: figures come on top).
 DEFAULT_BUDGET_EVALS = 1000
