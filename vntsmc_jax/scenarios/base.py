@@ -6,8 +6,8 @@ initial state, the input limit and sampling period, the default uncertainty mode
 named gain presets and which of them is the default NTSMC and AVNTSMC, the names and units
 of the degrees of freedom, and any scenario-specific physics of the uncertainty model (the
 arm's payload).  What a job does with a scenario (a study's horizon, a tuning run's
-horizons, a figure's range) is the job's: :mod:`tuning.defaults`,
-``vntsmc_cli.jobs.scenario_defaults``.  The registry lives in :mod:`vntsmc_jax.scenarios`.
+horizons, a figure's range) is the job's to say, not the scenario's (the tuning horizons:
+:func:`tuning.defaults.tuning_defaults`).  The registry lives in :mod:`vntsmc_jax.scenarios`.
 """
 
 from __future__ import annotations
