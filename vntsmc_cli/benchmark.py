@@ -23,10 +23,10 @@ For each batch size:
   time, :func:`numpy_rollout`) and the ratio ``speedup_vs_numpy``;
 * ``recompiled``: whether new realizations or new gains of the same shapes retraced the
   jitted forward (a trace counter in its Python body);
-* ``value_and_grad`` of a batched loss (mean settled RMS error) w.r.t. the gains: its time,
-  its ratio to the forward time and its peak memory (XLA's buffer assignment: arguments +
-  outputs + temporaries; the √N block checkpoint of :func:`~vntsmc_jax.drive` keeps it
-  ``O(B·(N/m + m))`` carries);
+* ``value_and_grad`` of a batched loss (mean settled RMS error) w.r.t. the gains: its time
+  (its calls alternating with as many forward calls), its ratio to the best forward time
+  and its peak memory (XLA's buffer assignment: arguments + outputs + temporaries; the √N
+  block checkpoint of :func:`~vntsmc_jax.drive` keeps it ``O(B·(N/m + m))`` carries);
 * ``metrics_dtype`` (the dtype the streamed metrics came back in) and ``loss``, the batched
   loss at the benchmark's gains, to compare precisions;
 * what a ``vntsmc study`` waits for: the same forward on realizations of the scenario's
@@ -436,8 +436,13 @@ def run_benchmark(batches=(1, 64, 1024), horizon: float = 4.0, dtype: str = "flo
             res["grad_compile_warm_retrace_s"] = tm["warm_retrace"]
             res["grad_compile_warm_from_cache"] = tm["warm_from_cache"]
             res["grad_compile_warm_from_export"] = tm["warm_from_export"]
-            res["value_and_grad_s"] = _best(lambda c=cg, r=real: c(g, r, num_valid), repeats)
-            res["grad_over_forward"] = res["value_and_grad_s"] / forward_s
+            # Its calls alternate with as many more forward calls, as the study's do.
+            grad_s = float("inf")
+            for _ in range(repeats):
+                grad_s = min(grad_s, _best(lambda c=cg, r=real: c(g, r, num_valid), 1))
+                forward_s = min(forward_s, _best(lambda c=compiled, r=real: c(g, r), 1))
+            res["value_and_grad_s"] = grad_s
+            res["grad_over_forward"] = grad_s / forward_s
             res["grad_peak_bytes"] = _peak_bytes(cg)
             res["loss"] = float(cg(g, real, num_valid)[0])
             if schedule_knots:
