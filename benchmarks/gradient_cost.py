@@ -19,9 +19,10 @@ Variants:
 
     python benchmarks/gradient_cost.py --batch 1024 --horizon 0.2 --rounds 5
 
-``--count`` prints instead how many operations (jaxpr equations) one sample's controller
-step and plant step (RK4) take forward, and forward plus reverse (``jax.vjp`` and its
-pullback), for one realization: where a hand-written derivative could save work.
+``--count`` prints instead how many operations (jaxpr equations, those of nested calls
+included) one sample's controller step and plant step (RK4) take forward, and forward plus
+reverse (``jax.vjp`` and its pullback), for one realization: where a hand-written
+derivative could save work.
 """
 
 from __future__ import annotations
@@ -126,6 +127,7 @@ def main(argv=None) -> None:
 def _counts(loop, gains, real, flags) -> dict:
     """Jaxpr equations of one sample's controller and plant steps (module docs)."""
     import jax
+    import jax.extend.core as jex
     import jax.numpy as jnp
 
     from vntsmc_jax._integrators import make_integrator
@@ -144,12 +146,20 @@ def _counts(loop, gains, real, flags) -> dict:
         return make_integrator(field, loop.sampling_period, loop.integrator,
                                loop.substeps)(x, 0.0)
 
+    def flat(jaxpr) -> int:  # equations, those of nested jaxprs (custom_jvp, pjit) included
+        n = 0
+        for eqn in jaxpr.eqns:
+            subs = [v for v in eqn.params.values()
+                    if isinstance(v, (jex.Jaxpr, jex.ClosedJaxpr))]
+            n += sum(flat(getattr(v, "jaxpr", v)) for v in subs) if subs else 1
+        return n
+
     def count(f, *a):
         def both(*b):
             out, pull = jax.vjp(f, *b)
             return pull(jax.tree.map(jnp.ones_like, out))
-        return {"forward": len(jax.make_jaxpr(f)(*a).eqns),
-                "forward_and_reverse": len(jax.make_jaxpr(both)(*a).eqns)}
+        return {"forward": flat(jax.make_jaxpr(f)(*a).jaxpr),
+                "forward_and_reverse": flat(jax.make_jaxpr(both)(*a).jaxpr)}
 
     out = {"plant_rk4": count(plant, carry.x, jnp.zeros(loop.plant.n), tp)}
     for name, switches in flags.items():
