@@ -12,6 +12,8 @@ Variants:
 * ``plain``: the library's defaults;
 * ``powers-jvp``: closed-form derivatives of the sliding surface's fractional powers
   (``vntsmc_jax._controllers._POWERS_JVP``);
+* ``no-checkpoint``: the blocks not rematerialized (every sample's residuals kept: memory
+  ``O(B N)``, for small batches and horizons only), the bound of what recomputation costs.
 
 (A variant with every sample of a checkpointed block rematerialized as well,
 ``jax.checkpoint`` around the sample, was measured once and dropped:
@@ -52,11 +54,15 @@ def main(argv=None) -> None:
     import numpy as np
 
     jax.config.update("jax_enable_x64", True)
-    from vntsmc_jax import (MetricsConfig, Uncertainty, _controllers, batch_metrics,
+    import functools
+
+    from vntsmc_jax import (MetricsConfig, Uncertainty, _batch, _controllers, batch_metrics,
                             default_uncertainty, get_scenario, sample_realizations,
                             shard_batch, study_loop)
 
-    flags = {"plain": {}, "powers-jvp": {(_controllers, "_POWERS_JVP"): True}}
+    flags = {"plain": {}, "powers-jvp": {(_controllers, "_POWERS_JVP"): True},
+             "no-checkpoint": {(_batch, "drive"): functools.partial(_batch.drive,
+                                                                    checkpoint=False)}}
     names = args.variants.split(",")
     sc = get_scenario("arm")
     base = default_uncertainty(sc)
@@ -79,6 +85,7 @@ def main(argv=None) -> None:
         return
     progs = {}
     for name in names:
+        saved = {key: getattr(*key) for key in flags[name]}
         for (mod, attr), v in flags[name].items():
             setattr(mod, attr, v)
         jax.clear_caches()  # no trace of another variant reused
@@ -86,8 +93,8 @@ def main(argv=None) -> None:
         vg = jax.jit(jax.value_and_grad(loss)).lower(gains, real, nv).compile()
         compile_s = time.perf_counter() - t
         fwd = jax.jit(loss).lower(gains, real, nv).compile()
-        for (mod, attr), _ in flags[name].items():
-            setattr(mod, attr, False)
+        for (mod, attr), v in saved.items():
+            setattr(mod, attr, v)
         ma = vg.memory_analysis()
         peak = int(ma.argument_size_in_bytes + ma.output_size_in_bytes + ma.temp_size_in_bytes)
         progs[name] = {"vg": vg, "fwd": fwd, "compile_s": compile_s, "peak": peak,
@@ -162,12 +169,13 @@ def _counts(loop, gains, real, flags) -> dict:
                 "forward_and_reverse": flat(jax.make_jaxpr(both)(*a).jaxpr)}
 
     out = {"plant_rk4": count(plant, carry.x, jnp.zeros(loop.plant.n), tp)}
-    for name, switches in flags.items():
-        for (mod, attr), v in switches.items():
+    for name in ("plain", "powers-jvp"):
+        saved = {key: getattr(*key) for key in flags[name]}
+        for (mod, attr), v in flags[name].items():
             setattr(mod, attr, v)
         out[f"controller[{name}]"] = count(controller, gains, carry.ctrl, carry.x)
-        for (mod, attr), _ in switches.items():
-            setattr(mod, attr, False)
+        for (mod, attr), v in saved.items():
+            setattr(mod, attr, v)
     return out
 
 
