@@ -95,6 +95,9 @@ def test_bench_uses_requested_host_devices(tmp_path, steps, float64_two_devices)
     assert two[0]["loss"] == pytest.approx(one[0]["loss"], rel=1e-12)
 
 
+# Four gradient programs compiled cold and warm in float32 (~1 min on 2 cores): slow; the
+# float64 runs above keep the bench's forward, study and sharding keys in the default run.
+@pytest.mark.slow
 def test_bench_float32_end_to_end(tmp_path, steps, float64_two_devices):
     (r,) = _bench(tmp_path, steps, "--host-devices", "2", "--dtype", "float32",
                   "--schedule-knots", "2", batch=("2",))

@@ -130,7 +130,7 @@ ESTIMATOR_OF = {"gradient": "pathwise", "hybrid": "pathwise", "random-hybrid": "
 
 
 def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8,
-                         reference_pairs: int = 16, seed: int = 0):
+                         reference_pairs: int = 64, seed: int = 0):
     """How well each gradient estimator points at ``theta`` (two batched calls).
 
     One batch of ``2·pairs + 1`` points with gradients (``θ`` and antithetic pairs
