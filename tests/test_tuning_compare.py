@@ -261,7 +261,7 @@ def test_compare_on_an_evaluation_budget(tmp_path):
 def test_report_tabulates_each_estimator_cost_and_direction(tmp_path):
     """compare.md's estimator table: units and seconds per query from the runs, cosines
     from the stored diagnostics at the start and at each method's end point."""
-    runs = [dict(_stored_run(s, t, 0), queries=10, evaluations=50.0 * (s + 1),
+    runs = [dict(_stored_run(s, t, 0), queries=10, evaluations=20.0, units=50.0 * (s + 1),
                  search_seconds=2.0 * (s + 1)) for s, t in enumerate([3.0, 2.0, 4.0])]
     cfg = {"plant": "arm", "controller": "avntsmc", "methods": ["random", "alpha"],
            "seeds": 3, "budget_seconds": 1.0, "train": 1, "validate": 1, "test": 1,
@@ -275,7 +275,7 @@ def test_report_tabulates_each_estimator_cost_and_direction(tmp_path):
         {"config": cfg, "methods": {"random": {"runs": runs}, "alpha": {"runs": runs}},
          "diagnostics": diag}))
     md = rewrite_report(tmp_path) and (tmp_path / "compare.md").read_text()
-    # per query: median over seeds of 5, 10, 15 units and 0.2, 0.4, 0.6 s
+    # per query: median over seeds of 5, 10, 15 units (not evaluations) and 0.2, 0.4, 0.6 s
     assert "| alpha | alpha | 10 | 0.4 | +0.250 | -0.400 |" in md
     assert "| (ceiling) | zeroth | - | - | +0.500 | - |" in md
     assert "| random | " not in md.split("Gradient estimators")[1]  # gradient-free: no row

@@ -357,13 +357,16 @@ def _estimators(s: dict) -> list[str]:
         v = [r[k] / r["queries"] for r in runs if r.get("queries") and r.get(k) is not None]
         return "-" if not v else f"{float(np.median(v)):.3g}"
 
+    def units(runs):  # evaluation units: a gradient candidate counts the budget's grad_cost
+        return "units" if all(r.get("units") is not None for r in runs) else "evaluations"
+
     for m, r in s["methods"].items():
         base = m.split("@")[0]
         if base not in ESTIMATOR_OF:
             continue
         e = ESTIMATOR_OF[base]
         end = (ends.get(base) or {}).get("vs_reference", {}).get(e)
-        L.append(f"| {m} | {e} | {per_query(r['runs'], 'evaluations')} | "
+        L.append(f"| {m} | {e} | {per_query(r['runs'], units(r['runs']))} | "
                  f"{per_query(r['runs'], 'search_seconds')} | "
                  f"{start['vs_reference'][e]:+.3f} | {'-' if end is None else f'{end:+.3f}'} |")
     L.append(f"| (ceiling) | zeroth | - | - | {start['vs_reference']['zeroth']:+.3f} | - |")
