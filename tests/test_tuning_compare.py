@@ -268,6 +268,7 @@ def test_report_tabulates_each_estimator_cost_and_direction(tmp_path):
            "stress": 1, "stress_factor": 1.5, "auto": ["random"]}
     cos = {"pathwise": 0.1, "first_order": 0.2, "zeroth": 0.5, "alpha": 0.25, "ivw": 0.3}
     diag = {"seed": 0, "at_start": {"sigma": 0.3, "pairs": 8, "reference_pairs": 16,
+                                    "reference_halves": 0.75,
                                     "pathwise_vs_zeroth": 0.0, "first_order_vs_zeroth": 0.0,
                                     "vs_reference": cos},
             "at_end": {"alpha": {"estimator": "alpha", "vs_reference": {**cos, "alpha": -0.4}}}}
@@ -278,4 +279,5 @@ def test_report_tabulates_each_estimator_cost_and_direction(tmp_path):
     # per query: median over seeds of 5, 10, 15 units (not evaluations) and 0.2, 0.4, 0.6 s
     assert "| alpha | alpha | 10 | 0.4 | +0.250 | -0.400 |" in md
     assert "| (ceiling) | zeroth | - | - | +0.500 | - |" in md
+    assert "| (reference's two halves) | zeroth | - | - | +0.750 | - |" in md
     assert "| random | " not in md.split("Gradient estimators")[1]  # gradient-free: no row

@@ -370,4 +370,7 @@ def _estimators(s: dict) -> list[str]:
                  f"{per_query(r['runs'], 'search_seconds')} | "
                  f"{start['vs_reference'][e]:+.3f} | {'-' if end is None else f'{end:+.3f}'} |")
     L.append(f"| (ceiling) | zeroth | - | - | {start['vs_reference']['zeroth']:+.3f} | - |")
+    if start.get("reference_halves") is not None:  # the reference against itself
+        L.append(f"| (reference's two halves) | zeroth | - | - | "
+                 f"{start['reference_halves']:+.3f} | - |")
     return L
