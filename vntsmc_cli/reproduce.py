@@ -19,7 +19,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also simulate gains from a JSON file (e.g. tuned_gains.json), constant "
                         "or scheduled; repeatable")
     p.add_argument("--no-variants", action="store_true",
-                   help="skip the SPEC-option and ς variants section")
+                   help="skip the equation-option and ς variants section")
 
 
 def spec(args) -> ReproduceSpec:

@@ -250,9 +250,9 @@ def deterministic_window(loop, gains, perturbation=1e-13, threshold=1e-9, base=N
 
 
 #: Variants shown in the report: the options of ``docs/equations.md`` and small changes of
-#: ς (the report's labels keep the name "SPEC" for the default reading).
+#: ς ("default reading": every option at its default, the faithful laws).
 VARIANTS = (
-    ("faithful (SPEC defaults)", {}, None),
+    ("faithful (default reading)", {}, None),
     ("norm = Frobenius", {"norm": "fro"}, None),
     ("Coriolis on q̇_d (paper's literal (50)-(51))", {"coriolis_velocity": "desired"}, None),
     ("Christoffel C (plant and model)", {"coriolis": "christoffel"}, None),
@@ -404,7 +404,7 @@ def _markdown(rep: dict) -> str:
     L = []
     L.append("# Reproduction of the paper's 2-DOF study\n")
     L.append(
-        f"Faithful laws (SPEC defaults), {rep['horizon_s']:g} s, Ts = "
+        f"Faithful laws (default reading of docs/equations.md), {rep['horizon_s']:g} s, Ts = "
         f"{rep['sampling_period_s'] * 1e3:g} ms, zero-order hold, ±80 N·m saturation, "
         f"{rep['integrator']}. Wall time {rep['wall_time_s']:.1f} s.\n"
     )
@@ -451,13 +451,14 @@ def _markdown(rep: dict) -> str:
         L.append(f"| {k} | {v:.4f} |")
     if rep["variants"]:
         L.append("\n## What recovers the claims\n")
-        L.append("Each row re-runs all four controllers with one SPEC option or one change of ς "
-                 "(both joints, all controllers). The laws are never altered.\n")
+        L.append("Each row re-runs all four controllers with one option of docs/equations.md "
+                 "or one change of ς (both joints, all controllers). The laws are never "
+                 "altered.\n")
         keys = [c["key"] for c in rep["claims"]]
         L.append("| variant | " + " | ".join(keys) + " | holds |")
         L.append("|---|" + "---|" * (len(keys) + 1))
         faithful = {c["key"]: c["holds"] for c in rep["claims"]}
-        rows = [("faithful (SPEC defaults)", faithful)] + [
+        rows = [("faithful (default reading)", faithful)] + [
             (v["variant"], v["claims"]) for v in rep["variants"]]
         for label, cl in rows:
             L.append(f"| {label} | " + " | ".join("yes" if cl[k] else "no" for k in keys)
@@ -468,7 +469,7 @@ def _markdown(rep: dict) -> str:
         names = list(BEHAVIOUR)
         L.append("| variant | " + " | ".join(names) + " |")
         L.append("|---|" + "---|" * len(names))
-        brows = [("faithful (SPEC defaults)", rep["behaviour"])] + [
+        brows = [("faithful (default reading)", rep["behaviour"])] + [
             (v["variant"], v["behaviour"]) for v in rep["variants"]]
         for label, b in brows:
             cells = []

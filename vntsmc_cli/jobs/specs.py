@@ -165,7 +165,7 @@ class ReproduceSpec:
     out: str | Path = "results/reproduce"
     horizon: float = 6.0  # simulated seconds (the paper shows 6 s)
     gains: tuple = ()  # gains files simulated too, each named by its file stem
-    variants: bool = True  # the SPEC-option and varsigma variants section
+    variants: bool = True  # the equation-option and varsigma variants section
 
     def check(self, sampling_period: float) -> None:
         """Refuse a horizon that is not a finite number of seconds > 0, or that holds fewer
