@@ -8,7 +8,8 @@ overshoots of NTSMC2/NTSMC3; 02: divergence counts and outcome fractions of the 
 the gradient check and the tuned objective below the start's; 04: the user plant tracks).
 The notebooks run concurrently (each in its own kernel process): they spend most of their
 time in single-threaded XLA compilation.  The default test command executes
-:data:`DEFAULT_RUN` (the paper's reproduction and the gain tuning); ``-m slow`` executes the
+:data:`DEFAULT_RUN` (the gain tuning; the paper's reproduction is also `vntsmc reproduce`, tested
+by `tests/test_reproduce_cli.py`); ``-m slow`` executes the
 others as well.  Committed notebooks must have no outputs, so no stale
 outputs can be committed.
 """
@@ -94,7 +95,7 @@ async def _execute_all(paths, workdir: Path, env: dict) -> dict:
 
 # Executed by the default test command: the paper's reproduction and the gain tuning; the
 # others (their library paths have tests of their own) run with -m slow.
-DEFAULT_RUN = ("01_reproduce_the_paper", "03_gain_tuning")
+DEFAULT_RUN = ("03_gain_tuning",)
 EXECUTED = [p if p.stem in DEFAULT_RUN else pytest.param(p, marks=pytest.mark.slow)
             for p in NOTEBOOKS]
 

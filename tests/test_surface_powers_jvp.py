@@ -10,8 +10,16 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vntsmc_jax import (MetricsConfig, Uncertainty, _controllers, batch_metrics,
-                        default_uncertainty, get_scenario, sample_realizations, study_loop)
+from vntsmc_jax import (
+    MetricsConfig,
+    Uncertainty,
+    _controllers,
+    batch_metrics,
+    default_uncertainty,
+    get_scenario,
+    sample_realizations,
+    study_loop,
+)
 
 
 @pytest.fixture
@@ -67,6 +75,9 @@ def _loop_loss(horizon: float, batch: int = 2):
     return loss, gains
 
 
+# Two gradient compilations of a loop for a switch that is off by default (~40 s on 2
+# cores): slow; the primitive's test above stays in the default run.
+@pytest.mark.slow
 def test_loop_gradient_matches_plain_autodiff_and_differences(powers_jvp):
     loss, gains = _loop_loss(horizon=0.02)
     powers_jvp(False)
