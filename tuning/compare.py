@@ -166,10 +166,8 @@ def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8,
     f, g = ev.value_and_grad(pts)
     fp, fm = f[1:pairs + 1], f[pairs + 1:]
     gp, gm = g[1:pairs + 1], g[pairs + 1:]
-    zo = zeroth_order(fp, fm, eps, sigma)
-    fo = first_order_mean(g[1:])
-    zo_g = zo[0] if isinstance(zo, tuple) else zo
-    fo_g = fo[0] if isinstance(fo, tuple) else fo
+    zo_g = zeroth_order(fp, fm, eps, sigma).mean
+    fo_g = first_order_mean(g[1:]).mean
     out = {"sigma": sigma, "pairs": pairs, "loss": float(f[0]),
            "pathwise_vs_zeroth": float(cosine(g[0], zo_g)),
            "first_order_vs_zeroth": float(cosine(fo_g, zo_g)),
@@ -177,8 +175,8 @@ def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8,
     if reference_pairs:
         ref_eps = np.random.default_rng([seed, 1]).standard_normal((reference_pairs, ev.dim))
         rf = ev.losses(np.vstack([theta + sigma * ref_eps, theta - sigma * ref_eps]))
-        ref = zeroth_order(rf[:reference_pairs], rf[reference_pairs:], ref_eps, sigma)
-        ref_g = ref[0] if isinstance(ref, tuple) else ref
+        rp, rm = rf[:reference_pairs], rf[reference_pairs:]
+        ref_g = zeroth_order(rp, rm, ref_eps, sigma).mean
         blends = {"alpha": alpha_blend(fp, fm, gp, gm, eps, sigma).gradient,
                   "ivw": ivw_blend(fp, fm, gp, gm, eps, sigma).gradient}
         est = {"pathwise": g[0], "first_order": fo_g, "zeroth": zo_g, **blends}
@@ -187,10 +185,9 @@ def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8,
                                for k, v in est.items()}
         h = reference_pairs // 2
         if h >= 1:  # how well the reference agrees with itself: its two halves
-            halves = [zeroth_order(rf[sl], rf[reference_pairs:][sl], ref_eps[sl], sigma)
+            halves = [zeroth_order(rp[sl], rm[sl], ref_eps[sl], sigma).mean
                       for sl in (slice(0, h), slice(h, reference_pairs))]
-            out["reference_halves"] = float(cosine(*[x[0] if isinstance(x, tuple) else x
-                                                     for x in halves]))
+            out["reference_halves"] = float(cosine(*halves))
     options = getattr(getattr(ev, "problem", None), "gradient", None)
     width = float(getattr(options, "surrogate_width", 0.0) or 0.0)
     if width > 0:
