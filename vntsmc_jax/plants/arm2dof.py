@@ -18,13 +18,13 @@ and the unforced arm does not conserve energy.  ``"christoffel"`` is
 
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._lazy import LazyConstants
 from .._plant import Mechanical, Plant
 from .._trig import cos as _cos
 from .._trig import sin as _sin
@@ -76,27 +76,22 @@ _PAPER_K = {
 }
 
 
-@functools.cache
-def _paper_params_in(name: str, x64: bool) -> ArmParams:
-    del x64  # a cache key only: float64 arrays while jax_enable_x64 is on, float32 otherwise
-    return _params(*_PAPER_K[name])
+_CONSTANTS = LazyConstants(__name__, {name: (lambda k=k: _params(*k))
+                                      for name, k in _PAPER_K.items()})
 
 
 def _paper_params(name: str = "PAPER_TRUE_PARAMS") -> ArmParams:
     """``PAPER_TRUE_PARAMS`` or ``PAPER_MODEL_PARAMS``, built on first use in the current
     precision (float64 while ``jax_enable_x64`` is on) and cached per precision."""
-    return _paper_params_in(name, bool(jax.config.jax_enable_x64))
+    return _CONSTANTS.get(name)
 
 
-def __getattr__(name: str):
-    # PEP 562: the paper's params are built on first use, so that importing builds no array.
-    if name in _PAPER_K:
-        return _paper_params(name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# PEP 562: the paper's params are built on first use, so that importing builds no array.
+__getattr__ = _CONSTANTS.getattr
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_PAPER_K))
+    return _CONSTANTS.dir(globals())
 
 
 def mass_matrix(params: ArmParams, q: Array) -> Array:

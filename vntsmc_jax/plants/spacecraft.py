@@ -26,13 +26,13 @@ never singular.
 
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._lazy import LazyConstants
 from .._plant import Plant
 
 __all__ = [
@@ -192,27 +192,22 @@ _PARAMS = {
 }
 
 
-@functools.cache
-def _params_in(name: str, x64: bool) -> SpacecraftParams:
-    del x64  # a cache key only: float64 arrays while jax_enable_x64 is on, float32 otherwise
-    return spacecraft_params(**_PARAMS[name])
+_CONSTANTS = LazyConstants(__name__, {name: (lambda kw=kw: spacecraft_params(**kw))
+                                      for name, kw in _PARAMS.items()})
 
 
 def _params(name: str) -> SpacecraftParams:
     """``TRUE_PARAMS`` or ``MODEL_PARAMS``, built on first use in the current precision
     (float64 while ``jax_enable_x64`` is on) and cached per precision."""
-    return _params_in(name, bool(jax.config.jax_enable_x64))
+    return _CONSTANTS.get(name)
 
 
-def __getattr__(name: str):
-    # PEP 562: TRUE_PARAMS and MODEL_PARAMS are built on first use.
-    if name in _PARAMS:
-        return _params(name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# PEP 562: TRUE_PARAMS and MODEL_PARAMS are built on first use.
+__getattr__ = _CONSTANTS.getattr
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_PARAMS))
+    return _CONSTANTS.dir(globals())
 
 #: Sampling period of the attitude controller (s): 100 Hz.
 SAMPLING_PERIOD = 0.01

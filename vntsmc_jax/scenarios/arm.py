@@ -17,12 +17,10 @@ builds no array and starts no JAX backend.
 
 from __future__ import annotations
 
-import functools
-
-import jax
 import jax.numpy as jnp
 
 from .._gains import avntsmc_gains, ntsmc_gains
+from .._lazy import LazyConstants
 from .._plant import PlantState
 from .._reference import sinusoid
 from ..plants import arm2dof as _arm
@@ -144,23 +142,17 @@ BUILDERS = {
 }
 
 
-@functools.cache
-def _built(name: str, x64: bool):
-    del x64  # a cache key only: float64 arrays while jax_enable_x64 is on, float32 otherwise
-    return BUILDERS[name]()
+_CONSTANTS = LazyConstants(__name__, BUILDERS)
 
 
 def constant(name: str):
     """The lazy constant ``name`` in the current precision, built on first use and cached."""
-    return _built(name, bool(jax.config.jax_enable_x64))
+    return _CONSTANTS.get(name)
 
 
-def __getattr__(name: str):
-    # PEP 562: ``arm.X0`` and the other array constants are built on first use.
-    if name in BUILDERS:
-        return constant(name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# PEP 562: ``arm.X0`` and the other array constants are built on first use.
+__getattr__ = _CONSTANTS.getattr
 
 
 def __dir__():
-    return sorted(set(globals()) | set(BUILDERS))
+    return _CONSTANTS.dir(globals())
