@@ -10,14 +10,13 @@ the largest relative difference of its gradient from the first variant's.
 Variants:
 
 * ``plain``: the library's defaults;
-* ``powers-jvp``: closed-form derivatives of the sliding surface's fractional powers
-  (``vntsmc_jax._controllers._POWERS_JVP``);
 * ``no-checkpoint``: the blocks not rematerialized (every sample's residuals kept: memory
   ``O(B N)``, for small batches and horizons only), the bound of what recomputation costs.
 
-(A variant with every sample of a checkpointed block rematerialized as well,
-``jax.checkpoint`` around the sample, was measured once and dropped:
-``docs/measurements.md``.)
+(Two variants were measured once and dropped, ``docs/measurements.md``: every sample of a
+checkpointed block rematerialized as well, ``jax.checkpoint`` around the sample, and
+closed-form derivatives of the sliding surface's fractional powers, which saved nothing
+measurable and were removed from the library.)
 
     python benchmarks/gradient_cost.py --batch 1024 --horizon 0.2 --rounds 5
 
@@ -41,7 +40,7 @@ def main(argv=None) -> None:
     ap.add_argument("--batch", type=int, default=1024)
     ap.add_argument("--horizon", type=float, default=0.5)
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--variants", default="plain,powers-jvp")
+    ap.add_argument("--variants", default="plain")
     ap.add_argument("--host-devices", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--count", action="store_true", help="operation counts, no timing")
     args = ap.parse_args(argv)
@@ -56,11 +55,19 @@ def main(argv=None) -> None:
     jax.config.update("jax_enable_x64", True)
     import functools
 
-    from vntsmc_jax import (MetricsConfig, Uncertainty, _batch, _controllers, batch_metrics,
-                            default_uncertainty, get_scenario, sample_realizations,
-                            shard_batch, study_loop)
+    from vntsmc_jax import (
+        MetricsConfig,
+        Uncertainty,
+        _batch,
+        batch_metrics,
+        default_uncertainty,
+        get_scenario,
+        sample_realizations,
+        shard_batch,
+        study_loop,
+    )
 
-    flags = {"plain": {}, "powers-jvp": {(_controllers, "_POWERS_JVP"): True},
+    flags = {"plain": {},
              "no-checkpoint": {(_batch, "drive"): functools.partial(_batch.drive,
                                                                     checkpoint=False)}}
     names = args.variants.split(",")
@@ -81,7 +88,7 @@ def main(argv=None) -> None:
         return jnp.sum(w * jnp.sum(m.rms_error_settled, axis=-1)) / jnp.maximum(jnp.sum(w), 1.0)
 
     if args.count:
-        print(json.dumps(_counts(loop, gains, real, flags), indent=1))
+        print(json.dumps(_counts(loop, gains, real), indent=1))
         return
     progs = {}
     for name in names:
@@ -131,7 +138,7 @@ def main(argv=None) -> None:
     print(json.dumps(out, indent=1))
 
 
-def _counts(loop, gains, real, flags) -> dict:
+def _counts(loop, gains, real) -> dict:
     """Jaxpr equations of one sample's controller and plant steps (module docs)."""
     import jax
     import jax.extend.core as jex
@@ -169,13 +176,7 @@ def _counts(loop, gains, real, flags) -> dict:
                 "forward_and_reverse": flat(jax.make_jaxpr(both)(*a).jaxpr)}
 
     out = {"plant_rk4": count(plant, carry.x, jnp.zeros(loop.plant.n), tp)}
-    for name in ("plain", "powers-jvp"):
-        saved = {key: getattr(*key) for key in flags[name]}
-        for (mod, attr), v in flags[name].items():
-            setattr(mod, attr, v)
-        out[f"controller[{name}]"] = count(controller, gains, carry.ctrl, carry.x)
-        for (mod, attr), v in saved.items():
-            setattr(mod, attr, v)
+    out["controller"] = count(controller, gains, carry.ctrl, carry.x)
     return out
 
 

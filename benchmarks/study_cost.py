@@ -36,8 +36,16 @@ def main(argv=None) -> None:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from vntsmc_jax import (MetricsConfig, Uncertainty, batch_metrics, default_uncertainty,
-                            get_scenario, sample_realizations, shard_batch, study_loop)
+    from vntsmc_jax import (
+        MetricsConfig,
+        Uncertainty,
+        batch_metrics,
+        default_uncertainty,
+        get_scenario,
+        sample_realizations,
+        shard_batch,
+        study_loop,
+    )
     from vntsmc_jax.uncertainty import disturbance_torque
 
     sc = get_scenario("arm")

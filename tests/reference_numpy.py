@@ -207,7 +207,8 @@ def controller_step(controller, gains_arr, bhat, q, dq, qd, dqd, ddqd, k_model,
     elif coriolis_velocity == "desired":
         cor_term = C0 @ dqd                      # paper (50)-(51) literal: C0(q, q') qd'
     else:
-        raise ValueError(f"coriolis_velocity must be 'measured' or 'desired', got {coriolis_velocity!r}")
+        raise ValueError("coriolis_velocity must be 'measured' or 'desired', "
+                         f"got {coriolis_velocity!r}")
     f2_0 = -np.linalg.solve(M0, cor_term + gravity(q, k_model))
     G0 = np.linalg.inv(M0)
 
@@ -278,10 +279,12 @@ def _prepare_gains(controller, gains):
 # --------------------------------------------------------------------------
 
 def simulate_reference(controller, gains, horizon, *, dt=5e-4, q0=(0.5, 0.5), dq0=(2.2, 0.0),
-                       k_true=(8.77, 0.51, 0.76, 74.48, 6.174), k_model=(8.77, 0.51, 0.76, 97.0, 6.174),
-                       saturation=80.0, coriolis="paper", coriolis_velocity="measured", norm="2", substeps=1,
+                       k_true=(8.77, 0.51, 0.76, 74.48, 6.174),
+                       k_model=(8.77, 0.51, 0.76, 97.0, 6.174), saturation=80.0,
+                       coriolis="paper", coriolis_velocity="measured", norm="2", substeps=1,
                        integrator="rk4"):
-    """Returns dict of float64 numpy arrays: t (N,), q (N,2), dq (N,2), qd (N,2), e (N,2), s (N,2), tau (N,2), bhat (N,3,2)."""
+    """Returns dict of float64 numpy arrays: t (N,), q (N,2), dq (N,2), qd (N,2), e (N,2),
+    s (N,2), tau (N,2), bhat (N,3,2)."""
     if integrator == "rk4":
         step = rk4_step
     elif integrator == "euler":

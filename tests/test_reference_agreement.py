@@ -16,7 +16,8 @@ from vntsmc_jax.plants import two_link_arm
 
 
 def _jax_run(name, horizon, coriolis="paper", **ctrl_and_loop):
-    ctrl_opts = {k: ctrl_and_loop.pop(k) for k in ("norm", "coriolis_velocity") if k in ctrl_and_loop}
+    ctrl_opts = {k: ctrl_and_loop.pop(k) for k in ("norm", "coriolis_velocity")
+                 if k in ctrl_and_loop}
     loop = paper.closed_loop(name, horizon=horizon, coriolis=coriolis, **ctrl_opts, **ctrl_and_loop)
     tr = loop(*paper.arguments(name))
     return {k: np.asarray(v) for k, v in tr._asdict().items()}

@@ -119,7 +119,8 @@ def test_finite_time_formula_26_from_the_sliding_surface():
     tr = loop(g, PAPER_TRUE_PARAMS, PAPER_TRUE_PARAMS, (jnp.asarray(e0), jnp.asarray(de0)))
     t, e = np.asarray(tr.t), np.asarray(tr.e)
     t_s = lam ** (q / p) * p / (p - q) * np.abs(e0) ** (1 - q / p)
-    # Closed-form solution on the surface, ε(t) = sign(ε0) (|ε0|^(1-q/p) - (1-q/p) t / λ^(q/p))^(p/(p-q))
+    # Closed-form solution on the surface,
+    # ε(t) = sign(ε0) (|ε0|^(1-q/p) - (1-q/p) t / λ^(q/p))^(p/(p-q))
     base = np.clip(np.abs(e0) ** (1 - q / p) - (1 - q / p) * t[:, None] / lam ** (q / p), 0, None)
     exact = np.sign(e0) * base ** (p / (p - q))
     np.testing.assert_allclose(e, exact, atol=2e-3)
@@ -144,7 +145,8 @@ def test_lyapunov_function_decreases_in_reaching_phase():
     sxi = np.abs(s) * np.abs(de) ** (9 / 5 - 1)
     # Reaching phase: while every |s_i ξ_i| stays well outside the boundary layer ς and
     # |s_i| outside the band where Δs per sample (~ Ts/|s_i|) exceeds |s_i|; there the
-    # sampled loop leaves the continuous-time argument (and ς → 0 is singular, docs/equations.md §4).
+    # sampled loop leaves the continuous-time argument (and ς → 0 is singular,
+    # docs/equations.md §4).
     near = np.nonzero((np.min(sxi, axis=1) < 1e3 * 1e-6) | (np.min(np.abs(s), axis=1) < 0.05))[0]
     end = near[0]
     assert end > 300

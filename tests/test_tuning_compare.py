@@ -9,6 +9,8 @@ import pytest
 from tuning.compare import (
     bootstrap_median_ci,
     decide,
+    estimator_of,
+    gradient_diagnostics,
     paired_statistics,
     portfolio_row,
     verdict,
@@ -281,3 +283,29 @@ def test_report_tabulates_each_estimator_cost_and_direction(tmp_path):
     assert "| (ceiling) | zeroth | - | - | +0.500 | - |" in md
     assert "| (reference's two halves) | zeroth | - | - | +0.750 | - |" in md
     assert "| random | " not in md.split("Gradient estimators")[1]  # gradient-free: no row
+
+
+def test_every_gradient_method_names_an_estimator_the_diagnostics_report():
+    """``Method.estimator``: each gradient-using method's estimator is one of the keys of
+    ``gradient_diagnostics``'s cosines; a gradient-free method or a portfolio has none."""
+    from tuning.methods import METHODS
+
+    class Quadratic:  # the diagnostics need only losses and pathwise gradients
+        dim = 3
+
+        def losses(self, x):
+            return np.sum(np.atleast_2d(x) ** 2, axis=1)
+
+        def value_and_grad(self, x):
+            x = np.atleast_2d(x)
+            return np.sum(x ** 2, axis=1), 2 * x
+
+    reported = gradient_diagnostics(Quadratic(), np.ones(3), reference_pairs=8)["vs_reference"]
+    for name, factory in METHODS.items():
+        m = factory()
+        if m.uses_gradient:
+            assert estimator_of(name) == m.estimator and m.estimator in reported, name
+        else:
+            assert estimator_of(name) is None, name
+    assert estimator_of("smoothed") == "first_order" and estimator_of("hybrid") == "pathwise"
+    assert estimator_of("auto") is None

@@ -79,7 +79,7 @@ def test_the_default_budget_is_reproducible_and_both_forms_are_tuned(tmp_path):
               progress=False, figures=False,
               schedule={"knots": 2, "variable": "time", "fields": ("lam",)}, form="both")
     a = run_tuning(out=tmp_path / "a", **kw)
-    b = run_tuning(out=tmp_path / "b", **kw)
+    run_tuning(out=tmp_path / "b", **kw)
     for f in ("tuned_gains.json", "constant_gains.json"):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
     assert set(a["methods"]) == {"constant:random", "schedule:cmaes"}

@@ -36,8 +36,8 @@ import numpy as np
 from .estimators import alpha_blend, cosine, first_order_mean, ivw_blend, zeroth_order
 from .methods import METHODS
 
-__all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "ESTIMATOR_OF", "LEVEL",
-           "bootstrap_median_ci", "decide", "gradient_diagnostics", "members",
+__all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "LEVEL",
+           "bootstrap_median_ci", "decide", "estimator_of", "gradient_diagnostics", "members",
            "paired_statistics", "portfolio_row", "summarize_runs", "uses_gradient", "verdict"]
 
 #: Bootstrap resamples of the seeds behind every interval of the report.
@@ -123,10 +123,13 @@ def decide(methods: dict) -> dict:
             "bootstrap_seed": BOOTSTRAP_SEED}
 
 
-#: The estimator behind each gradient-using method's steps, for the diagnostics' table.
-ESTIMATOR_OF = {"gradient": "pathwise", "hybrid": "pathwise", "random-hybrid": "pathwise",
-                "guided": "pathwise",
-                "smoothed": "first_order", "alpha": "alpha", "ivw": "ivw"}
+def estimator_of(name: str) -> str | None:
+    """The gradient estimator behind the steps of method ``name`` (its ``Method.estimator``).
+
+    None for a gradient-free method or a name that is not a single method of
+    :data:`~tuning.methods.METHODS` (a portfolio, ``auto``).
+    """
+    return METHODS[name]().estimator if name in METHODS else None
 
 
 def gradient_diagnostics(ev, theta, *, sigma: float = 0.3, pairs: int = 8,

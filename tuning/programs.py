@@ -87,7 +87,8 @@ def problem_parts(problem) -> dict | None:
     except _Opaque:
         return None
     par = problem.par
-    return {"class": f"{cls.__module__}.{cls.__qualname__}", "scenario": scenario, "template": fingerprint(par.template), "free": list(par.free),
+    return {"class": f"{cls.__module__}.{cls.__qualname__}", "scenario": scenario,
+            "template": fingerprint(par.template), "free": list(par.free),
             "maps": list(par.maps), "weights": repr(problem.weights),
             "gradient": repr(problem.gradient),
             "train_steps": problem.train_loop.num_steps,

@@ -1,7 +1,8 @@
 """Joining a multi-process run from the command line (``--distributed``).
 
 :func:`join` wraps ``jax.distributed.initialize`` and must run before anything builds a
-JAX array (importing ``vntsmc_jax`` builds none, so it may come before or after the import).  With no explicit arguments JAX detects the
+JAX array (importing ``vntsmc_jax`` builds none, so it may come before or after the
+import).  With no explicit arguments JAX detects the
 run itself (SLURM, Open MPI, or the ``JAX_COORDINATOR_ADDRESS`` / ``JAX_NUM_PROCESSES`` /
 ``JAX_PROCESS_ID`` environment variables); CPU processes talk through gloo.  A process
 whose peers are not all there within ``timeout`` seconds prints one clear line on stderr

@@ -109,51 +109,7 @@ def sliding_surface(gains, e: Array, de: Array, grad_eps: float = 0.0,
     return Surface(s, xi, psi, nominal, r)
 
 
-#: Closed-form derivatives of the surface powers (:func:`_surface_powers_jvp`); read when a
-#: program is traced.
-_POWERS_JVP = False
-
-
 def _surface_powers(de: Array, r: Array) -> tuple[Array, Array, Array]:
-    """:func:`_surface_powers_plain`, or with closed-form derivatives (``_POWERS_JVP``)."""
-    if _POWERS_JVP:
-        return _surface_powers_jvp(de, r)
-    return _surface_powers_plain(de, r)
-
-
-@jax.custom_jvp
-def _surface_powers_jvp(de: Array, r: Array) -> tuple[Array, Array, Array]:
-    """:func:`_surface_powers_plain` with its derivatives written from its own outputs.
-
-    With ``a = |ε'|``, ``L = log a``: ``d sig(ε', r) = r ξ dε' + sig(ε', r) L dr``,
-    ``d ξ = (r-1) sign(ε') ξ / a dε' + ξ L dr``,
-    ``d sig(ε', 2-r) = (2-r) |ε'|^(2-r) / a dε' - sig(ε', 2-r) L dr``, all 0 at ``ε' = 0``
-    (as the double ``where`` of the plain form gives).
-    """
-    return _surface_powers_plain(de, r)
-
-
-@_surface_powers_jvp.defjvp
-def _surface_powers_jvp_rule(primals, tangents):
-    de, r = primals
-    dde, dr = tangents
-    ax = jnp.abs(de)
-    nonzero = ax > 0
-    safe = jnp.where(nonzero, ax, jnp.ones_like(ax))
-    log_ax = jnp.log(safe)
-    zero = jnp.zeros_like(ax)
-    sign = jnp.sign(de)
-    pw = lambda a: jnp.where(nonzero, jnp.exp(a * log_ax), zero)  # noqa: E731
-    p_r, xi, p_2r = pw(r), pw(r - 1.0), pw(2.0 - r)
-    sig_r, sig_2r = sign * p_r, sign * p_2r
-    inv = jnp.where(nonzero, 1.0 / safe, zero)
-    d_sig_r = r * xi * dde + sig_r * log_ax * dr
-    d_xi = (r - 1.0) * (sign * inv) * xi * dde + xi * log_ax * dr
-    d_sig_2r = (2.0 - r) * (inv * p_2r) * dde - sig_2r * log_ax * dr
-    return (sig_r, xi, sig_2r), (d_sig_r, d_xi, d_sig_2r)
-
-
-def _surface_powers_plain(de: Array, r: Array) -> tuple[Array, Array, Array]:
     """``sig(ε', r)``, ``|ε'|^(r-1)``, ``sig(ε', 2-r)`` from one ``log|ε'|`` (docs/equations.md §2).
 
     Equal to :func:`sig`/:func:`abs_pow` to round-off (``exp(a log x)`` instead of three

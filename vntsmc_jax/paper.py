@@ -25,14 +25,14 @@ from .scenarios.arm import CONTROLLERS, SAMPLING_PERIOD, SATURATION, UNCERTAINTY
 
 __all__ = [
     "CONTROLLERS",
-    "SCENARIO",
-    "GAINS",
-    "MODEL_PARAMS",
+    "SCENARIO",  # noqa: F822 (lazy: module __getattr__)
+    "GAINS",  # noqa: F822 (lazy: module __getattr__)
+    "MODEL_PARAMS",  # noqa: F822 (lazy: module __getattr__)
     "SAMPLING_PERIOD",
     "SATURATION",
-    "TRUE_PARAMS",
+    "TRUE_PARAMS",  # noqa: F822 (lazy: module __getattr__)
     "UNCERTAINTY",
-    "X0",
+    "X0",  # noqa: F822 (lazy: module __getattr__)
     "arguments",
     "closed_loop",
     "controller_for",

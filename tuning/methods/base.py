@@ -69,7 +69,10 @@ class Method(NamedTuple):
 
     ``recenter(state, theta, loss)`` (optional) moves a global method's search to a point
     found elsewhere (used by :func:`~tuning.methods.hybrid.hybrid`); ``diagnostics(state)``
-    (optional) returns a dict of floats about the last step (estimator weights, cosines).
+    (optional) returns a dict of floats about the last step (estimator weights, cosines);
+    ``estimator`` names the gradient estimator behind its steps (``"pathwise"``,
+    ``"first_order"``, ``"alpha"``, ``"ivw"``; None for a gradient-free method), which
+    :func:`tuning.compare.gradient_diagnostics` reports the cosine of.
     """
 
     name: str
@@ -81,6 +84,7 @@ class Method(NamedTuple):
     done: Callable[[Any], bool]
     recenter: Callable[[Any, np.ndarray, float], Any] | None = None
     diagnostics: Callable[[Any], dict] | None = None
+    estimator: str | None = None
 
 
 def make_result(losses, grads=None) -> Result:

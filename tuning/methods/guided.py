@@ -178,7 +178,8 @@ def guided(pairs: int = 4, sigma: float = 0.1, alpha: float = 0.5, k: int = 1,
         return dict(state.info)
 
     return Method("guided" if uses_gradient else "es", uses_gradient, init, ask, tell,
-                  incumbent, done, diagnostics=diagnostics)
+                  incumbent, done, diagnostics=diagnostics,
+                  estimator="pathwise" if uses_gradient else None)
 
 
 def antithetic_es(pairs: int = 4, sigma: float = 0.1, rate: float = 0.1,

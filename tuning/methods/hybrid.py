@@ -152,7 +152,8 @@ def hybrid(global_method: Method | None = None, leap: Method | None = None, ever
         return {"generations": float(state.generations), "leaps": float(state.leaps),
                 "moves": float(state.moves)}
 
-    return Method(name, True, init, ask, tell, incumbent, done, diagnostics=diagnostics)
+    return Method(name, True, init, ask, tell, incumbent, done, diagnostics=diagnostics,
+                  estimator="pathwise")
 
 
 def random_hybrid(sigma: float = 0.3, population: int = 8, **settings) -> Method:

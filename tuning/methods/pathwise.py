@@ -182,4 +182,4 @@ def pathwise(line_search: int = 6, radius: float = 0.3, min_radius: float = 1e-3
     def done(state):
         return state.finished
 
-    return Method("gradient", True, init, ask, tell, incumbent, done)
+    return Method("gradient", True, init, ask, tell, incumbent, done, estimator="pathwise")

@@ -149,7 +149,8 @@ def _smoothing_method(name: str, estimate: Callable, pairs: int, sigma: float,
     def diagnostics(state):
         return dict(state.info)
 
-    return Method(name, True, init, ask, tell, incumbent, done, diagnostics=diagnostics)
+    return Method(name, True, init, ask, tell, incumbent, done, diagnostics=diagnostics,
+                  estimator={"smoothed": "first_order"}.get(name, name))
 
 
 def smoothed(pairs: int = 8, sigma: float = 0.3, sigma_min: float = 0.02, anneal: float = 0.5,

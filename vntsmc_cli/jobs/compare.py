@@ -50,8 +50,8 @@ from pathlib import Path
 import numpy as np
 
 from tuning.compare import (
-    ESTIMATOR_OF,
     decide,
+    estimator_of,
     gradient_diagnostics,
     members,
     portfolio_row,
@@ -173,9 +173,9 @@ def run_compare(spec: CompareSpec | None = None, /, **fields) -> dict:
                     diag["at_gradient_end"] = gradient_diagnostics(ev,
                                                                    results["gradient"].theta)
                 # each gradient-using method's own estimator at the point it ended at
-                diag["at_end"] = {m: {"estimator": ESTIMATOR_OF[m],
+                diag["at_end"] = {m: {"estimator": estimator_of(m),
                                       **gradient_diagnostics(ev, results[m].theta)}
-                                  for m in single if m in ESTIMATOR_OF and m in results}
+                                  for m in single if estimator_of(m) and m in results}
     methods = tuple(e for e, _, _ in entries)
     base_of = {e: m for e, m, _ in entries}
     summaries = {m: summarize_runs(per_method[m], uses_gradient(base_of[m], auto))
@@ -362,9 +362,9 @@ def _estimators(s: dict) -> list[str]:
 
     for m, r in s["methods"].items():
         base = m.split("@")[0]
-        if base not in ESTIMATOR_OF:
+        e = estimator_of(base)
+        if e is None:
             continue
-        e = ESTIMATOR_OF[base]
         end = (ends.get(base) or {}).get("vs_reference", {}).get(e)
         L.append(f"| {m} | {e} | {per_query(r['runs'], units(r['runs']))} | "
                  f"{per_query(r['runs'], 'search_seconds')} | "

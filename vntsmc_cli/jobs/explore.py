@@ -1,8 +1,8 @@
 """Helpers for interactive exploration (the notebooks): figures on given axes, spread sweeps.
 
-Like :mod:`vntsmc_cli.jobs.reproduce_plots`, nothing here chooses a matplotlib backend; unlike it, the
-functions write no files: they draw on axes they are given (or return a new figure), so
-they render inline in Jupyter.
+Like :mod:`vntsmc_cli.jobs.reproduce_plots`, nothing here chooses a matplotlib backend;
+unlike it, the functions write no files: they draw on axes they are given (or return a new
+figure), so they render inline in Jupyter.
 
 >>> from vntsmc_cli.jobs import explore
 >>> explore.report_section("# R\\n## A\\ntext\\n## B\\nmore\\n", "A")

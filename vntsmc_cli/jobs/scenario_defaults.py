@@ -8,8 +8,10 @@ scenario of your own without an entry gets the rules below; add an entry to chan
 >>> from types import SimpleNamespace
 >>> study_defaults(SimpleNamespace(name="arm", horizon=6.0))
 (4.0, 1.5)
->>> study_defaults(SimpleNamespace(name="mine", horizon=30.0)), error_limit(SimpleNamespace(name="mine"))
-((30.0, 15.0), None)
+>>> study_defaults(SimpleNamespace(name="mine", horizon=30.0))
+(30.0, 15.0)
+>>> error_limit(SimpleNamespace(name="mine")) is None
+True
 """
 
 from __future__ import annotations
