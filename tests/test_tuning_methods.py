@@ -121,7 +121,8 @@ def drive(method, ev, theta0, queries, seed=0):
 # -- every method --------------------------------------------------------------------------
 
 QUERIES = {"random": 60, "cmaes": 40, "sep-cmaes": 40, "gradient": 30, "smoothed": 30,
-           "alpha": 30, "ivw": 30, "hybrid": 30, "random-hybrid": 60, "guided": 60}
+           "alpha": 30, "ivw": 30, "hybrid": 30, "hybrid-lbfgs": 30, "random-hybrid": 60,
+           "guided": 60}
 
 
 @pytest.mark.parametrize("name", sorted(METHODS))

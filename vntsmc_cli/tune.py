@@ -21,7 +21,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", default=D.method,
                    help="auto (default: the methods the comparison found best, see the "
                         "README), or one or more of random, cmaes, sep-cmaes, gradient, "
-                        "smoothed, alpha, ivw, hybrid, random-hybrid, guided (comma-separated)")
+                        "smoothed, alpha, ivw, hybrid, hybrid-lbfgs, random-hybrid, guided "
+                        "(comma-separated)")
     p.add_argument("--train", type=int, default=D.train, help="training realizations")
     p.add_argument("--validate", type=int, default=D.validate, help="validation realizations")
     p.add_argument("--test", type=int, default=D.test, help="test realizations (reported only)")

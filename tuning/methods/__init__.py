@@ -12,14 +12,14 @@ from collections.abc import Callable
 from .base import Evaluator, Method, Query, Result, make_result
 from .cma import cma_es, sep_cma_es
 from .guided import antithetic_es, guided
-from .hybrid import hybrid, random_hybrid
+from .hybrid import hybrid, hybrid_lbfgs, random_hybrid
 from .pathwise import pathwise
 from .random_search import random_search
 from .smoothed import alpha_order, ivw, smoothed
 
 __all__ = ["METHODS", "Evaluator", "Method", "Query", "Result", "alpha_order",
-           "antithetic_es", "cma_es", "guided", "hybrid", "ivw", "make_result", "pathwise",
-           "random_hybrid", "random_search", "sep_cma_es", "smoothed"]
+           "antithetic_es", "cma_es", "guided", "hybrid", "hybrid_lbfgs", "ivw", "make_result",
+           "pathwise", "random_hybrid", "random_search", "sep_cma_es", "smoothed"]
 
 METHODS: dict[str, Callable[..., Method]] = {
     "random": random_search,
@@ -30,6 +30,7 @@ METHODS: dict[str, Callable[..., Method]] = {
     "alpha": alpha_order,
     "ivw": ivw,
     "hybrid": hybrid,
+    "hybrid-lbfgs": hybrid_lbfgs,
     "random-hybrid": random_hybrid,
     "guided": guided,
 }

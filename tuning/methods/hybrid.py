@@ -32,7 +32,7 @@ from .cma import cma_es
 from .pathwise import pathwise
 from .random_search import random_search
 
-__all__ = ["hybrid", "random_hybrid"]
+__all__ = ["hybrid", "hybrid_lbfgs", "random_hybrid"]
 
 
 class HybridState(NamedTuple):
@@ -173,3 +173,19 @@ def random_hybrid(sigma: float = 0.3, population: int = 8, **settings) -> Method
         raise ValueError("random_hybrid's global method is the random search")
     return hybrid(random_search(sigma=sigma, population=population), name="random-hybrid",
                   **settings)
+
+
+def hybrid_lbfgs(**settings) -> Method:
+    """:func:`hybrid` with L-BFGS leaps (``lbfgs=True``), named ``hybrid-lbfgs``.
+
+    The leaps step along optax's quasi-Newton direction (``scale_by_lbfgs``, its memory
+    built within each leap), sized by the batched line search; the global method is
+    CMA-ES as in ``hybrid``.  A name of its own so that ``vntsmc tune-compare`` can run it
+    beside the Adam-direction hybrid on the same seeds.
+
+    Args:
+        **settings: :func:`hybrid`'s (``every``, ``memory``, ...), except ``lbfgs``/``leap``.
+    """
+    if "lbfgs" in settings or "leap" in settings:
+        raise ValueError("hybrid_lbfgs's leaps are L-BFGS's: do not set lbfgs or leap")
+    return hybrid(lbfgs=True, name="hybrid-lbfgs", **settings)
