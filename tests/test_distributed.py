@@ -30,10 +30,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def env(devices: int = 1) -> dict:
+def env(devices: int = 1, cache=None) -> dict:
+    """The child's environment: CPU, float64, ``devices`` host devices, and no compilation
+    cache (hermetic: every program compiled here) unless ``cache`` names a folder (one
+    test's launches sharing it: the later ones load what the first compiled)."""
     e = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_NUM_CPU_DEVICES")}
     e.update(JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1", PYTHONUNBUFFERED="1",
-             VNTSMC_CACHE_DIR="off")  # hermetic: compile every program here
+             VNTSMC_CACHE_DIR="off" if cache is None else str(cache))
     e.pop("JAX_COMPILATION_CACHE_DIR", None)
     # Always explicit: a single-process study otherwise splits the CPU into one device
     # per core.
@@ -41,8 +44,8 @@ def env(devices: int = 1) -> dict:
     return e
 
 
-def launch(argv: list[str], devices: int = 1, log=None) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, *argv], env=env(devices), stdout=log or
+def launch(argv: list[str], devices: int = 1, log=None, cache=None) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, *argv], env=env(devices, cache), stdout=log or
                             subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 

@@ -9,12 +9,15 @@ A mismatching configuration, or a new run over an unfinished one, is refused cle
 
 from __future__ import annotations
 
+import functools
 import signal
 import time
 
 import numpy as np
 import pytest
 from test_distributed import TIMEOUT, cli, finish, free_port, launch, load
+
+_launch = launch
 
 ARGS = ["--controller", "NTSMC2", "--realizations", "48", "--chunk", "2", "--horizon", "1",
         "--settle-time", "0.5", "--bands", "4", "--seed", "3"]
@@ -47,6 +50,9 @@ def _assert_identical(a, b):
 
 def test_killed_study_resumes_to_the_uninterrupted_result(tmp_path):
     ref, out = tmp_path / "ref", tmp_path / "out"
+    # The launches share a compilation cache: the first compiles, the others load (what is
+    # tested is the checkpoint, and a cached program computes what a compiled one does).
+    launch = functools.partial(_launch, cache=tmp_path / "xla")
     rc, text = finish([launch(cli("study", *ARGS, "--out", str(ref)))])[0]
     assert rc == 0, text[-3000:]
     assert not (ref / "checkpoint").exists()  # removed once the outputs are written
