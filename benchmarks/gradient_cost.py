@@ -4,7 +4,8 @@ The program is the one ``vntsmc bench`` times (``value_and_grad`` of the mean se
 error of AVNTSMC on the arm over a batch, the batch sharded over the host devices); each
 variant switches a trace-time flag of the library, is traced and compiled anew, and the
 variants' calls alternate in rounds (like with like on a shared machine).  Printed per
-variant: the best forward and ``value_and_grad`` seconds, their ratio, XLA's peak bytes and
+variant: the best forward and ``value_and_grad`` seconds, their ratio, the gradient's compile
+(wall and CPU seconds of the process: trace, lower, XLA), XLA's peak bytes and
 the largest relative difference of its gradient from the first variant's.
 
 Variants:
@@ -96,15 +97,16 @@ def main(argv=None) -> None:
         for (mod, attr), v in flags[name].items():
             setattr(mod, attr, v)
         jax.clear_caches()  # no trace of another variant reused
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         vg = jax.jit(jax.value_and_grad(loss)).lower(gains, real, nv).compile()
-        compile_s = time.perf_counter() - t
+        compile_s, compile_cpu_s = time.perf_counter() - t, time.process_time() - c
         fwd = jax.jit(loss).lower(gains, real, nv).compile()
         for (mod, attr), v in saved.items():
             setattr(mod, attr, v)
         ma = vg.memory_analysis()
         peak = int(ma.argument_size_in_bytes + ma.output_size_in_bytes + ma.temp_size_in_bytes)
-        progs[name] = {"vg": vg, "fwd": fwd, "compile_s": compile_s, "peak": peak,
+        progs[name] = {"vg": vg, "fwd": fwd, "compile_s": compile_s,
+                       "compile_cpu_s": compile_cpu_s, "peak": peak,
                        "forward_s": float("inf"), "grad_s": float("inf")}
         print(f"compiled {name}: {compile_s:.1f} s", file=sys.stderr, flush=True)
 
@@ -131,7 +133,8 @@ def main(argv=None) -> None:
         out.append({"variant": name, "batch": args.batch, "horizon": args.horizon,
                     "forward_s": p["forward_s"], "value_and_grad_s": p["grad_s"],
                     "grad_over_forward": p["grad_s"] / p["forward_s"],
-                    "grad_compile_s": p["compile_s"], "grad_peak_bytes": p["peak"],
+                    "grad_compile_s": p["compile_s"], "grad_compile_cpu_s": p["compile_cpu_s"],
+                    "grad_peak_bytes": p["peak"],
                     "loss_identical": bool(np.asarray(p["fwd"](gains, real, nv))
                                            == np.asarray(ref_fwd)) and float(val) == float(ref_val),
                     "loss_diff": float(val) - float(ref_val), "grad_max_rel_diff": rel})

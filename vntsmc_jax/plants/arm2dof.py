@@ -125,17 +125,19 @@ def _terms_fn(form: str):
 
     The same arithmetic as :func:`mass_matrix`, :func:`gravity`, the Coriolis matrix and
     :func:`damping` (checked against them in the tests), written on scalars with three
-    trigonometric evaluations instead of four calls and no matrix for ``C`` or ``D``: a
-    smaller scan body, which traces, compiles and differentiates faster.  (A fused
+    trigonometric values from one vectorized :func:`~vntsmc_jax._trig.sincos` call (the
+    same values as three calls, a third of the kernel's operations) instead of four calls
+    and no matrix for ``C`` or ``D``: a smaller scan body, which traces, compiles and
+    differentiates faster.  (A fused
     ``q''`` with the 2×2 solve inlined ran the forward pass slower on CPU, XLA fusing it
     worse; the plant keeps :func:`solve2` on ``M``.)
     """
 
     def scalars(params: ArmParams, q: Array, dq: Array, v: Array):
         q1, q2 = q[0], q[1]
-        s1 = _sin(q1)
-        s2, c2 = _sincos(q2)
-        s12 = _sin(q1 + q2)
+        # one vectorized kernel call for the three angles (the same values as three calls)
+        sn, cs = _sincos(jnp.stack([q1, q2, q1 + q2]))
+        s1, s2, c2, s12 = sn[0], sn[1], cs[1], sn[2]
         k1, k2, k3, k4, k5 = params.k1, params.k2, params.k3, params.k4, params.k5
         m11, m12, m22 = k1 + 2.0 * k2 * c2, k3 + k2 * c2, k3 + 0.0 * c2
         dq1, dq2, v1, v2 = dq[0], dq[1], v[0], v[1]
