@@ -17,9 +17,12 @@ describe (a user's own plant code) must not be cached: callers pass ``parts=None
 
 A hit runs the deserialized program; a miss exports the program (tracing it once), writes
 it, and runs the exported program too, so a hit and a miss compute the same thing.  A
-file holds JAX's ``Exported`` record (the StableHLO module and its calling convention) and
-the structure of the results, pickled: load only a cache directory you trust, as with JAX's
-own compilation cache, whose files are executables.  Any
+file holds a one-line JSON header (the layout version and the structure of the results,
+whose NamedTuple types are looked up only in ``vntsmc_jax`` and ``tuning``) and JAX's own
+serialization of the ``Exported`` record (``jax.export``'s flatbuffer: the StableHLO module
+and its calling convention); nothing is pickled.  A program runs what the file says, so
+use only a cache directory you trust, as with JAX's own compilation cache, whose files are
+executables.  Any
 failure to export, write, read or deserialize falls back to the plain
 ``jitted.lower(*args).compile()``: the cache can make a start faster, never fail it.
 
