@@ -329,10 +329,12 @@ def _markdown(s: dict) -> str:
     for where in ("at_start", "at_gradient_end"):
         if where in d:
             x = d[where]
-            L.append(f"\nGradient cosines {where.replace('_', ' ')} (σ = {x['sigma']}, "
-                     f"{x['pairs']} antithetic pairs): pathwise vs zeroth-order "
-                     f"{x['pathwise_vs_zeroth']:.3f}, averaged first-order vs zeroth-order "
-                     f"{x['first_order_vs_zeroth']:.3f}.")
+            L.append(f"\nGradient cosines {where.replace('_', ' ')} within one batch "
+                     f"(σ = {x['sigma']}, {x['pairs']} antithetic pairs): pathwise vs "
+                     f"zeroth-order {x['pathwise_vs_zeroth']:.3f}, averaged first-order vs "
+                     f"zeroth-order {x['first_order_vs_zeroth']:.3f}; a zeroth-order "
+                     f"estimate from {x['pairs']} pairs is mostly noise, so the table below "
+                     "measures each estimator against an independent reference of more pairs.")
     L += _estimators(s)
     return "\n".join(L) + "\n"
 
