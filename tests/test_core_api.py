@@ -235,9 +235,30 @@ def test_gains_json_roundtrip_and_malformed_files(tmp_path):
     assert isinstance(gains_from_dict(d), AVNTSMCGains)
 
 
+def test_one_vectorized_sincos_call_equals_separate_calls_bit_for_bit():
+    """The arm's ``terms`` take sin/cos of three angles from one stacked call: under ``jit``
+    and ``vmap`` (the rollout's shape) it gives each angle's values of a call of its own
+    exactly, and the mass matrix equals the separate ``mass`` function's exactly."""
+    from vntsmc_jax._trig import sincos
+    from vntsmc_jax.plants import PAPER_TRUE_PARAMS
+
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(rng.normal(size=(4096, 3)) * 3)
+    s, c = jax.jit(jax.vmap(sincos))(x)
+    apart = jax.jit(jax.vmap(lambda r: [sincos(r[i]) for i in range(3)]))(x)
+    for i in range(3):
+        np.testing.assert_array_equal(s[:, i], apart[i][0])
+        np.testing.assert_array_equal(c[:, i], apart[i][1])
+    mech = two_link_arm("paper").mechanical
+    q, dq = (jnp.asarray(rng.normal(size=(4096, 2)) * 3) for _ in range(2))
+    M = jax.jit(jax.vmap(lambda a, b: mech.terms(PAPER_TRUE_PARAMS, a, b, b)[0]))(q, dq)
+    np.testing.assert_array_equal(M, jax.jit(jax.vmap(
+        lambda a: mech.mass(PAPER_TRUE_PARAMS, a)))(q))
+
+
 @pytest.mark.parametrize("form", ["paper", "christoffel"])
 def test_arm_fused_terms_equal_the_separate_functions(form):
-    """The arm's fused ``terms`` (three trigonometric calls instead of four) against the
+    """The arm's fused ``terms`` (one trigonometric call instead of four) against the
     separate mass, Coriolis, damping and gravity functions and a NumPy solve."""
     from vntsmc_jax.plants import PAPER_TRUE_PARAMS
 
