@@ -11,6 +11,7 @@ gradient-free method of that comparison (per-seed wins / ties / losses, verdict)
         --methods cmaes,sep-cmaes,guided,hybrid --seeds 5 --budget-evals 300 \\
         [--train 16 --validate 64 --test 64 --stress 64] [--config FILE] \\
         [--out results/dimension_sweep]
+    python benchmarks/dimension_sweep.py --report results/dimension_sweep   # re-render
 
 Writes ``OUT/dimension_sweep.json`` (``config``, ``knots``, ``params`` per K, and per method
 a list of ``{knots, params, median_test_objective, median_test_ci95, test_failed_total,
@@ -102,10 +103,12 @@ def plot(summary: dict, path) -> None:
         hi = [max(0.0, c[1] - y_) for y_, c in zip(y, ci, strict=True)]
         ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label=m)
     ax.set_xscale("log")
+    ax.set_yscale("log")  # the objective's values span orders (a lost run costs 1000)
     ax.set_xlabel("parameters (dimension of θ)")
     ax.set_ylabel("median test objective (95 % bootstrap interval)")
     c = summary["config"]
-    ax.set_title(f"{c['seeds']} seeds, {c['budget_evals']:g} evaluations per method")
+    ax.set_title(f"{c['seeds']} seeds, {c['budget_evals']:g} evaluation units per method "
+                 "(a gradient counts 5)")
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -146,7 +149,19 @@ def main(argv=None, compare: Callable | None = None) -> int:
     p.add_argument("--config", default=None, help="tuning config (JSON or TOML)")
     p.add_argument("--out", default="results/dimension_sweep")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--report", metavar="DIR", default=None,
+                   help="re-render DIR/dimension_sweep.md and .png from its .json; no run")
     a = p.parse_args(argv)
+    if a.report is not None:
+        folder = Path(a.report)
+        src = folder / "dimension_sweep.json"
+        if not src.is_file():
+            p.error(f"--report: no {src}")
+        s = json.loads(src.read_text())
+        plot(s, folder / "dimension_sweep.png")
+        (folder / "dimension_sweep.md").write_text(markdown(s))
+        print(markdown(s))
+        return 0
     try:
         knots = [int(x) for x in a.knots.split(",") if x.strip()]
     except ValueError:

@@ -73,6 +73,25 @@ def test_sweep_runs_one_comparison_per_knot_count(tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
 
 
+def test_report_re_renders_the_stored_sweep(tmp_path, capsys):
+    """``--report DIR`` rebuilds the table and the figure from ``dimension_sweep.json``
+    alone (no comparison runs), and names a missing file."""
+    mod, fake = _module(), FakeCompare()
+    out = tmp_path / "sw"
+    mod.main(["--knots", "2,4", "--methods", "cmaes,guided", "--seeds", "2",
+              "--budget-evals", "40", "--out", str(out), "--quiet"], compare=fake)
+    first = (out / "dimension_sweep.md").read_text()
+    (out / "dimension_sweep.md").unlink()
+    (out / "dimension_sweep.png").unlink()
+    assert mod.main(["--report", str(out)], compare=None) == 0
+    assert (out / "dimension_sweep.md").read_text() == first
+    assert (out / "dimension_sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(fake.calls) == 2  # only the first run's two comparisons
+    with pytest.raises(SystemExit):
+        mod.main(["--report", str(tmp_path / "nothing")])
+    assert "no " in capsys.readouterr().err
+
+
 def test_bad_arguments_are_refused(tmp_path):
     mod = _module()
     with pytest.raises(ValueError, match="--knots"):
