@@ -56,12 +56,11 @@ def main(argv=None) -> None:
     jax.config.update("jax_enable_x64", True)
     import functools
 
+    from vntsmc_cli.jobs.bench import bench_uncertainty
     from vntsmc_jax import (
         MetricsConfig,
-        Uncertainty,
         _batch,
         batch_metrics,
-        default_uncertainty,
         get_scenario,
         sample_realizations,
         shard_batch,
@@ -73,9 +72,7 @@ def main(argv=None) -> None:
                                                                     checkpoint=False)}}
     names = args.variants.split(",")
     sc = get_scenario("arm")
-    base = default_uncertainty(sc)
-    unc = Uncertainty(true_params=base.true_params, x1_spread=base.x1_spread,
-                      x2_spread=base.x2_spread)
+    _, unc = bench_uncertainty(sc)
     gains = jax.tree.map(lambda v: jnp.asarray(v, jnp.float64), sc.gains["AVNTSMC"])
     loop = study_loop(sc, gains, horizon=args.horizon)
     config = MetricsConfig(settle_time=min(1.5, 0.5 * args.horizon))

@@ -36,11 +36,10 @@ def main(argv=None) -> None:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    from vntsmc_cli.jobs.bench import bench_uncertainty
     from vntsmc_jax import (
         MetricsConfig,
-        Uncertainty,
         batch_metrics,
-        default_uncertainty,
         get_scenario,
         sample_realizations,
         shard_batch,
@@ -49,9 +48,7 @@ def main(argv=None) -> None:
     from vntsmc_jax.uncertainty import disturbance_torque
 
     sc = get_scenario("arm")
-    base = default_uncertainty(sc)
-    unc = Uncertainty(true_params=base.true_params, x1_spread=base.x1_spread,
-                      x2_spread=base.x2_spread)
+    base, unc = bench_uncertainty(sc)
     gains = sc.gains["AVNTSMC"]
     config = MetricsConfig(settle_time=min(1.5, 0.5 * args.horizon))
     real, _ = shard_batch(sample_realizations(unc, jax.random.key(1), args.batch, sc))

@@ -111,6 +111,19 @@ D = BenchSpec()
 CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
 
 
+def bench_uncertainty(sc) -> tuple[Uncertainty, Uncertainty]:
+    """The bench's two uncertainty models on scenario ``sc``: ``(study, forward)``.
+
+    ``study`` is the scenario's default model (disturbance and measurement noise
+    included); ``forward`` keeps its parameter and initial-state spreads without either,
+    the disturbance-free loop the forward and gradient timings run.  The benchmarks under
+    ``benchmarks/`` that time the bench's programs take them from here.
+    """
+    base = default_uncertainty(sc)
+    return base, Uncertainty(true_params=base.true_params, x1_spread=base.x1_spread,
+                             x2_spread=base.x2_spread)
+
+
 def numpy_rollout(gains: dict, k_true, k_model, q0, dq0, num_steps: int, dt: float = 5e-4,
                   saturation: float = 80.0) -> np.ndarray:
     """AVNTSMC on the paper's arm, a plain NumPy loop (RK4, ZOH); returns e (N, 2).
@@ -351,9 +364,7 @@ def run_benchmark(batches=D.batch, horizon: float = D.horizon, dtype: str = D.dt
         raise ValueError(f"schedule_knots must be a whole number >= 0, got {schedule_knots!r}")
     say = progress or (lambda s: None)
     sc = get_scenario("arm")
-    base = default_uncertainty(sc)
-    unc = Uncertainty(true_params=base.true_params, x1_spread=base.x1_spread,
-                      x2_spread=base.x2_spread)
+    base, unc = bench_uncertainty(sc)
     gains = sc.gains["AVNTSMC"]
     loop = study_loop(sc, gains, horizon=horizon)
     disturbance = disturbance_torque.direct if direct_disturbance else disturbance_torque
