@@ -169,13 +169,16 @@ def run_compare(spec: CompareSpec | None = None, /, **fields) -> dict:
             if diagnostics and seed == 0 and v == variables[0]:
                 ev = job["evaluator"]
                 diag = {"seed": 0, "at_start": gradient_diagnostics(ev, theta0)}
-                if "gradient" in results:
-                    diag["at_gradient_end"] = gradient_diagnostics(ev,
-                                                                   results["gradient"].theta)
                 # each gradient-using method's own estimator at the point it ended at
-                diag["at_end"] = {m: {"estimator": estimator_of(m),
-                                      **gradient_diagnostics(ev, results[m].theta)}
-                                  for m in single if estimator_of(m) and m in results}
+                at_end = {m: {"estimator": estimator_of(m),
+                              **gradient_diagnostics(ev, results[m].theta)}
+                          for m in single if estimator_of(m) and m in results}
+                if "gradient" in results:  # the same call as at_end's, when it ran alone
+                    g = at_end.get("gradient")
+                    diag["at_gradient_end"] = (
+                        gradient_diagnostics(ev, results["gradient"].theta) if g is None
+                        else {k: x for k, x in g.items() if k != "estimator"})
+                diag["at_end"] = at_end
     methods = tuple(e for e, _, _ in entries)
     base_of = {e: m for e, m, _ in entries}
     summaries = {m: summarize_runs(per_method[m], uses_gradient(base_of[m], auto))
