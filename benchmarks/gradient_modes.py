@@ -36,18 +36,22 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository's packages
 
 
-def _job(knots: int, mode: str, train: int):
+def tuning_job(knots: int, gradient: dict, train: int):
+    """``tuning.run.setup``'s job for the arm's AVNTSMC with the ``gradient`` options
+    (``GradientOptions`` fields): constant gains (``knots = 0``) or every schedulable gain
+    on ``knots`` time knots, ``train`` training realizations, one of each other set."""
     from tuning.run import setup
 
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = Path(tmp) / "modes.json"
-        cfg.write_text(json.dumps({"gradient": {"mode": mode}}))
+        cfg = Path(tmp) / "gradient.json"
+        cfg.write_text(json.dumps({"gradient": gradient}))
         schedule = None if knots == 0 else {"knots": knots, "variable": "time", "fields": None}
         return setup(config=str(cfg), train=train, validate=1, test=1, stress=1,
                      schedule=schedule)
 
 
-def _time(fn, repeats: int) -> list[float]:
+def call_seconds(fn, repeats: int) -> list[float]:
+    """Seconds of ``repeats`` calls of ``fn``, one after the other."""
     out = []
     for _ in range(repeats):
         t = time.perf_counter()
@@ -60,7 +64,7 @@ def widened_start(train: int):
     """The constant gains every method of ``vntsmc tune`` starts from (ς widened)."""
     from tuning.run import widen
 
-    job = _job(0, "reverse", train)
+    job = tuning_job(0, {"mode": "reverse"}, train)
     with tempfile.TemporaryDirectory() as tmp:
         theta0, _, _ = widen(job, out=Path(tmp), resume=False)
     return job["evaluator"].gains(theta0)
@@ -71,15 +75,15 @@ def measure(knots: int, mode: str, train: int, repeats: int, start) -> tuple[dic
 
     from tuning.parameterization import to_raw
 
-    job = _job(knots, mode, train)
+    job = tuning_job(knots, {"mode": mode}, train)
     ev = job["evaluator"]
     theta = ev.flatten(to_raw(job["par"], start))[None]  # a schedule: zero weights
     compile_s = ev.compile(1, True)
     ev.compile(1, False)
     ev.value_and_grad(theta)  # the first call (transfers, allocation) is not timed
-    calls = _time(lambda: ev.value_and_grad(theta), repeats)
+    calls = call_seconds(lambda: ev.value_and_grad(theta), repeats)
     ev.losses(theta)
-    fwd = _time(lambda: ev.losses(theta), repeats)
+    fwd = call_seconds(lambda: ev.losses(theta), repeats)
     _, g = ev.value_and_grad(theta)
     row = {"form": "constant" if knots == 0 else f"schedule {knots} knots", "knots": knots,
            "mode": mode, "params": int(ev.dim), "compile_seconds": compile_s,

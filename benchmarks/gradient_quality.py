@@ -40,22 +40,9 @@ import json
 import os
 import platform
 import sys
-import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository's packages
-
-
-def _job(knots: int, gradient: dict, train: int):
-    from tuning.run import setup
-
-    with tempfile.TemporaryDirectory() as tmp:
-        cfg = Path(tmp) / "gradient.json"
-        cfg.write_text(json.dumps({"gradient": gradient}))
-        schedule = None if knots == 0 else {"knots": knots, "variable": "time", "fields": None}
-        return setup(config=str(cfg), train=train, validate=1, test=1, stress=1,
-                     schedule=schedule)
 
 
 def options(widths, truncate, failure_widths=()) -> list[tuple[str, dict]]:
@@ -77,26 +64,23 @@ def options(widths, truncate, failure_widths=()) -> list[tuple[str, dict]]:
 
 def _median_seconds(fn, repeats: int) -> float:
     import numpy as np
+    from gradient_modes import call_seconds
 
     fn()  # the first call (transfers, allocation) is not timed
-    out = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t)
-    return float(np.median(out))
+    return float(np.median(call_seconds(fn, repeats)))
 
 
 def measure(knots, opts, start, *, train, pairs, reference_pairs, sigma, repeats, seed,
             say) -> list[dict]:
     import numpy as np
+    from gradient_modes import tuning_job
 
     from tuning.compare import gradient_diagnostics
     from tuning.parameterization import to_raw
 
     rows = []
     for label, fields in opts:
-        job = _job(knots, fields, train)
+        job = tuning_job(knots, fields, train)
         ev = job["evaluator"]
         theta = ev.flatten(to_raw(job["par"], start))  # a schedule: zero weights
         k = 2 * pairs + 1
