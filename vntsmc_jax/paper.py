@@ -17,6 +17,7 @@ builds no array and starts no JAX backend.
 
 from __future__ import annotations
 
+from ._lazy import LazyConstants
 from ._rollout import ClosedLoop
 from .plants import arm2dof as _arm2dof
 from .plants.arm2dof import two_link_arm
@@ -40,11 +41,11 @@ __all__ = [
 ]
 
 #: The lazy constants: the arm scenario's, and (as before) the arm plant's paper params.
-_LAZY = {
+_CONSTANTS = LazyConstants(__name__, {
     **{name: lambda name=name: _arm.constant(name) for name in _arm.BUILDERS},
     "PAPER_TRUE_PARAMS": lambda: _arm2dof.PAPER_TRUE_PARAMS,
     "PAPER_MODEL_PARAMS": lambda: _arm2dof.PAPER_MODEL_PARAMS,
-}
+})
 
 
 def _scenario():
@@ -80,12 +81,9 @@ def arguments(name_or_gains="AVNTSMC"):
     return _scenario().arguments(name_or_gains)
 
 
-def __getattr__(name: str):
-    # PEP 562: ``paper.X0`` and the other array constants are built on first use.
-    if name in _LAZY:
-        return _LAZY[name]()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# PEP 562: ``paper.X0`` and the other array constants are built on first use.
+__getattr__ = _CONSTANTS.getattr
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+    return _CONSTANTS.dir(globals())

@@ -1,5 +1,7 @@
 """Built-in plants."""
 
+from .._lazy import LazyConstants
+from . import arm2dof as _arm2dof
 from .arm2dof import (
     ArmParams as ArmParams,
 )
@@ -20,16 +22,10 @@ from .spacecraft import (
 )
 
 # PAPER_TRUE_PARAMS and PAPER_MODEL_PARAMS are built on first use (importing builds no array).
-_LAZY = ("PAPER_MODEL_PARAMS", "PAPER_TRUE_PARAMS")
-
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        from . import arm2dof
-
-        return getattr(arm2dof, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+_CONSTANTS = LazyConstants(__name__, {name: (lambda name=name: getattr(_arm2dof, name))
+                                      for name in ("PAPER_MODEL_PARAMS", "PAPER_TRUE_PARAMS")})
+__getattr__ = _CONSTANTS.getattr
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+    return _CONSTANTS.dir(globals())
