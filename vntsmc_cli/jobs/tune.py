@@ -12,8 +12,11 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import resource
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from functools import partial
 from pathlib import Path
@@ -67,16 +70,29 @@ COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration",
 
 class _Phases:
     """Wall seconds of the job's phases (``with phases("name"): ...``, summed per name) and
-    the seconds JAX spent compiling meanwhile (:data:`COMPILE_EVENTS`), for ``summary.json``."""
+    the seconds JAX spent compiling meanwhile (:data:`COMPILE_EVENTS`), for ``summary.json``.
+
+    The current phase is kept per thread, so phases that run at once in threads of the
+    job (:func:`_concurrently`) each get their own seconds and compile time (compile events
+    fire in the thread that compiles)."""
 
     def __init__(self):
         self.seconds: dict = {}
         self.compile: dict = {}
-        self._current = "other"
+        self._local = threading.local()
+        self._lock = threading.Lock()
+
+    @property
+    def _current(self) -> str:
+        return getattr(self._local, "name", "other")
+
+    def _add(self, table: dict, name: str, value: float) -> None:
+        with self._lock:
+            table[name] = table.get(name, 0.0) + value
 
     def _listen(self, event: str, duration: float, **kwargs) -> None:
         if event in COMPILE_EVENTS:
-            self.compile[self._current] = self.compile.get(self._current, 0.0) + duration
+            self._add(self.compile, self._current, duration)
 
     def __enter__(self):
         jax.monitoring.register_event_duration_secs_listener(self._listen)
@@ -88,13 +104,33 @@ class _Phases:
 
     @contextlib.contextmanager
     def __call__(self, name: str):
-        outer, self._current = self._current, name
+        outer, self._local.name = self._current, name
         t = time.perf_counter()
         try:
             yield
         finally:
-            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t
-            self._current = outer
+            self._add(self.seconds, name, time.perf_counter() - t)
+            self._local.name = outer
+
+    def run(self, name: str, fn, *args):
+        """``fn(*args)`` inside phase ``name`` (for a thread of :func:`_concurrently`)."""
+        with self(name):
+            return fn(*args)
+
+
+def _concurrently(phases: _Phases, tasks: dict) -> dict:
+    """Run ``{key: (phase, fn, *args)}`` in threads, at most one per core, and return
+    ``{key: result}`` (an exception is raised here, in the job's thread).
+
+    The work after the search (scoring the presets, the horizon check, the final attack
+    and the figures' simulations) is mostly compiling separate programs; XLA compiles on
+    one core and releases Python's lock meanwhile, so on two cores two compiles run at
+    once.  Every task computes what it would compute alone (no shared state, its own
+    seeds), so the results do not depend on the order the threads run in."""
+    workers = max(1, min(len(tasks), os.cpu_count() or 1))
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="vntsmc-tune") as pool:
+        futures = {k: pool.submit(phases.run, *task) for k, task in tasks.items()}
+        return {k: f.result() for k, f in futures.items()}
 
 
 def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
@@ -233,41 +269,51 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
     if constant_gains is not None and main:
         save_gains(constant_gains, out / "constant_gains.json")
     interrupted = any(r.interrupted for r in results.values())
+    final_on = bool(spec.final_attack_evals) and not interrupted
+    draw = figures and not interrupted and main
     if progress:
-        say("scoring the scenario's presets on the test and stress sets ...")
-    with phases("presets"):
-        cached = _ScoreCache(first["problem"], splits)
-        presets = {}
-        for name, g in sc.gains.items():
-            presets[f"{name} (preset)"] = cached.score(g)
-        presets["widened start"] = cached.score(
-            first["evaluator"].gains(theta_start[stages[0]]))
-    with phases("horizon_check"):
-        check = None if interrupted else horizon_check(best_job, best_gains)
-    if progress and spec.final_attack_evals and not interrupted:
-        say(f"final attack on the shipped gains ({spec.final_attack_evals:.0f} evaluations "
-            f"at scale {stress_factor:g}) ...")
-    with phases("final_attack"):
-        final = None if interrupted else robust_report.final_check(spec, best_job, best_gains)
+        say("scoring the scenario's presets on the test and stress sets"
+            + (", the horizon check" if not interrupted else "")
+            + (f", the final attack on the shipped gains ({spec.final_attack_evals:.0f} "
+               f"evaluations at scale {stress_factor:g})" if final_on else "")
+            + (" and the figures' runs" if draw else "") + " ...")
+    cached = _ScoreCache(first["problem"], splits)
+    tasks = {f"{name} (preset)": ("presets", cached.score, g) for name, g in sc.gains.items()}
+    tasks["widened start"] = ("presets", cached.score,
+                              first["evaluator"].gains(theta_start[stages[0]]))
+    if not interrupted:
+        tasks["horizon_check"] = ("horizon_check", horizon_check, best_job, best_gains)
+        tasks["final_attack"] = ("final_attack", robust_report.final_check, spec, best_job,
+                                 best_gains)
+    if draw:
+        tasks.update({f"figure:{k}": ("figures", *run)
+                      for k, run in _figure_runs(best_job, best_gains).items()})
+    with phases("after_search"):
+        done = _concurrently(phases, tasks)
+    presets = {k: done[k] for k in tasks if tasks[k][0] == "presets"}
+    check, final = done.get("horizon_check"), done.get("final_attack")
     kind = first["par"].kind
-    if figures and not interrupted and main:
+    if draw:
         if progress:
             say("figures ...")
-        figures_timer = phases("figures")
-        figures_timer.__enter__()
-        plot_progress(out / "progress.png", {k: r.history for k, r in results.items()},
-                      title=f"{plant} {kind}: best validation objective vs search",
-                      x="evaluations" if budget_evals is not None else "seconds")
-        _before_after_figures(best_job, best_gains, out, initial_label(plant, init))
-        if best_job["par"].scheduled:
-            pb = best_job["problem"]
-            plot_schedules(best_gains,
-                           references={"start": best_job["evaluator"].gains(
-                               theta_start[stage_of[best]]).base},
-                           horizon=pb.eval_loop.num_steps * sc.sampling_period,
-                           labels=sc.dof_labels(), path=out / "schedules.png",
-                           title=f"{plant} {kind}: tuned schedules ({best})")
-        figures_timer.__exit__(None, None, None)
+        with phases("figures"):
+            plot_progress(out / "progress.png", {k: r.history for k, r in results.items()},
+                          title=f"{plant} {kind}: best validation objective vs search",
+                          x="evaluations" if budget_evals is not None else "seconds")
+            bands = {lab: (jax.device_get(trj.t[0]), jax.device_get(trj.e))
+                     for lab, trj in (("initial gains", done["figure:bands_before"]),
+                                      ("tuned", done["figure:bands_after"]))}
+            write_figures(out, nominal_before=done["figure:nominal_before"],
+                          nominal_after=done["figure:nominal_after"], bands=bands,
+                          scenario=sc, initial=initial_label(plant, init))
+            if best_job["par"].scheduled:
+                pb = best_job["problem"]
+                plot_schedules(best_gains,
+                               references={"start": best_job["evaluator"].gains(
+                                   theta_start[stage_of[best]]).base},
+                               horizon=pb.eval_loop.num_steps * sc.sampling_period,
+                               labels=sc.dof_labels(), path=out / "schedules.png",
+                               title=f"{plant} {kind}: tuned schedules ({best})")
     wall = time.time() - t_start
     phases.__exit__()
     timings = _timings(phases, results, stage_of, jobs, wall)
@@ -400,7 +446,10 @@ def _timings(phases: _Phases, results: dict, stage_of: dict, jobs: dict, wall: f
     (the driver's clocks), the rest of the stage (scoring each method's result on the test
     and stress sets, the perturbation check), the training realization-steps simulated and
     their rate over search and validation seconds together.  Then the phases around the
-    stages (setup, widening, presets, horizon check, figures), ``fixed_seconds`` (the wall
+    stages (setup, widening, presets, horizon check, final attack, figures; the presets,
+    the horizon check, the final attack and the figures' simulations run at once, in
+    ``after_search_seconds`` of wall time, each phase's own seconds counted in its thread,
+    the figures' drawing after them), ``fixed_seconds`` (the wall
     time outside the searches and their validations: everything a smaller budget does not
     shrink) and its ``fixed_share``; ``compile_seconds``: JAX's tracing, lowering and XLA
     compile time in each phase (``jax.monitoring`` events)."""
@@ -428,7 +477,7 @@ def _timings(phases: _Phases, results: dict, stage_of: dict, jobs: dict, wall: f
     return {"wall_seconds": wall, "stages": stages,
             **{f"{k}_seconds": sec.get(k, 0.0) for k in ("setup", "widening", "presets",
                                                            "horizon_check", "final_attack",
-                                                           "figures")},
+                                                           "figures", "after_search")},
             "fixed_seconds": fixed, "fixed_share": fixed / wall if wall > 0 else None,
             "compile_seconds": dict(phases.compile),
             "compile_seconds_total": sum(phases.compile.values())}
@@ -446,7 +495,10 @@ def _file_label(name: str) -> str:
     return name.replace(":", "_")
 
 
-def _before_after_figures(job, tuned, out: Path, label: str) -> None:
+def _figure_runs(job, tuned) -> dict:
+    """The simulations behind the before/after figures, as ``{name: (fn, *args)}`` tasks for
+    :func:`_concurrently`: the nominal arm under the initial and the tuned gains, and 32 test
+    arms under each (every 20th sample, for the bands)."""
     sc, pb, splits = job["scenario"], job["problem"], job["splits"]
     g0 = job["g0"]
     vh = pb.eval_loop.num_steps * sc.sampling_period
@@ -454,17 +506,13 @@ def _before_after_figures(job, tuned, out: Path, label: str) -> None:
     own = program_key(tuned) != program_key(g0)  # another law or schedule: another loop
     tloop = study_loop(sc, tuned, horizon=vh) if own else nloop
     nom = take(nominal_realizations(sc, 1), 0)
-    before = nloop(g0, nom.true_params, nom.model_params, nom.x0, nom.disturbance_params)
-    after = tloop(tuned, nom.true_params, nom.model_params, nom.x0, nom.disturbance_params)
+    args = (nom.true_params, nom.model_params, nom.x0, nom.disturbance_params)
     noise = job["uncertainty"].has_measurement_noise
     bloop = study_loop(sc, g0, horizon=vh, measurement_noise=noise, record_every=20)
     tbloop = (study_loop(sc, tuned, horizon=vh, measurement_noise=noise, record_every=20)
               if own else bloop)
     B = jax.tree_util.tree_leaves(splits.test)[0].shape[0]
     sub = take(splits.test, jnp.arange(min(B, 32)))
-    bands = {}
-    for lab, g, lp in (("initial gains", g0, bloop), ("tuned", tuned, tbloop)):
-        trj = trajectories(lp, g, sub)
-        bands[lab] = (jax.device_get(trj.t[0]), jax.device_get(trj.e))
-    write_figures(out, nominal_before=before, nominal_after=after, bands=bands, scenario=sc,
-                  initial=label)
+    return {"nominal_before": (nloop, g0, *args), "nominal_after": (tloop, tuned, *args),
+            "bands_before": (trajectories, bloop, g0, sub),
+            "bands_after": (trajectories, tbloop, tuned, sub)}
