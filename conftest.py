@@ -30,7 +30,8 @@ SLOW_DOCTESTS = {
 
 
 def pytest_configure(config):
-    """Give the run a compilation cache of its own, empty at the start.
+    """Give the run a compilation cache of its own, empty at the start, and use it in every
+    process of the run.
 
     ``vntsmc_cli.main`` (called in-process by tests) and the ``vntsmc`` processes the tests
     start switch on JAX's persistent compilation cache and the exported-program cache in
@@ -39,15 +40,23 @@ def pytest_configure(config):
     temporary folder instead, shared by its workers (pytest-xdist starts them after this
     hook, with this environment) and removed at the end: no result depends on what an
     earlier run, or the user's own jobs, left in a cache, and the run leaves nothing there.
+
+    Every test process (the controller and each worker) then switches that cache on, as
+    the ``vntsmc`` command does (:func:`vntsmc_cli._jax_setup.configure_jax`), for the
+    library's own programs too: a program that several tests compile (the paper's loops,
+    the tuner's evaluators) is compiled once per run, by whichever test comes first, and
+    loaded by the others.  The run still starts cold, as a fresh machine does.
     """
-    if hasattr(config, "workerinput"):  # a pytest-xdist worker: its controller set it up
-        return
-    root = tempfile.mkdtemp(prefix="vntsmc-test-cache-")
-    if os.environ.pop("JAX_COMPILATION_CACHE_DIR", None) is not None:
-        jax.config.update("jax_compilation_cache_dir", None)  # JAX read it at import
-    os.environ.pop("VNTSMC_EXPORT_CACHE_DIR", None)
-    os.environ["VNTSMC_CACHE_DIR"] = os.path.join(root, "xla")
-    config.add_cleanup(lambda: shutil.rmtree(root, ignore_errors=True))
+    if not hasattr(config, "workerinput"):  # the controller: a new folder for the run
+        root = tempfile.mkdtemp(prefix="vntsmc-test-cache-")
+        if os.environ.pop("JAX_COMPILATION_CACHE_DIR", None) is not None:
+            jax.config.update("jax_compilation_cache_dir", None)  # JAX read it at import
+        os.environ.pop("VNTSMC_EXPORT_CACHE_DIR", None)
+        os.environ["VNTSMC_CACHE_DIR"] = os.path.join(root, "xla")
+        config.add_cleanup(lambda: shutil.rmtree(root, ignore_errors=True))
+    from vntsmc_cli._jax_setup import configure_jax
+
+    configure_jax()
 
 
 @pytest.hookimpl(tryfirst=True)

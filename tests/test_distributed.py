@@ -186,7 +186,7 @@ def test_tuning_step_on_a_global_batch_equals_one_process():
 
 
 TUNE_TINY = ["--train", "8", "--validate", "8", "--test", "8", "--stress", "8",
-             "--budget-seconds", "3", "--method", "random"]
+             "--budget-seconds", "3", "--method", "random", "--final-attack-evals", "0"]
 
 
 # Two processes compiling the tuner's programs, then one more run alone (~2 min): slow.

@@ -43,7 +43,7 @@ def tiny_run(tmp_path_factory):
                                "weights": {"settle_time": 0.0}}))
     s = run_tuning(config=cfg, train=2, validate=3, test=2, stress=2, method="random,cmaes",
                    budget_seconds=4.0, out=out / "run", progress=False, figures=False,
-                   form="constant")
+                   form="constant", final_attack_evals=0)  # the attack: tests/test_robust.py
     return out / "run", s
 
 
@@ -90,7 +90,7 @@ def test_the_default_budget_is_reproducible_and_both_forms_are_tuned(tmp_path):
     cfg.write_text(json.dumps({"train_horizon": 0.04, "validate_horizon": 0.08,
                                "weights": {"settle_time": 0.0}}))
     kw = dict(config=cfg, train=2, validate=2, test=2, stress=2, budget_evals=48,
-              progress=False, figures=False,
+              progress=False, figures=False, final_attack_evals=0,
               schedule={"knots": 2, "variable": "time", "fields": ("lam",)}, form="both")
     a = run_tuning(out=tmp_path / "a", **kw)
     first = snapshot(tmp_path / "a")

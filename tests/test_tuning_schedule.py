@@ -55,7 +55,7 @@ def test_tiny_scheduled_tuning_job_writes_a_scheduled_gains_file(tmp_path):
     schedule = {"knots": 3, "variable": "time", "fields": ("lam", "d1")}
     s = run_tuning(config=cfg, train=2, validate=2, test=2, stress=2, method="random",
                    budget_seconds=3.0, out=tmp_path / "run", progress=False, figures=False,
-                   schedule=schedule)
+                   schedule=schedule, final_attack_evals=0)
     assert s["config"]["schedule"] == {"variable": "time", "knots": [0.0, 0.0125, 0.025],
                                        "fields": ["d1", "lam"]}
     row = s["methods"]["random"]
