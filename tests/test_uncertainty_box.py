@@ -91,6 +91,40 @@ def test_every_field_kind_normal_and_step():
     assert noise_bound(box) == pytest.approx((0.45 * np.sqrt(6), 0.15 * np.sqrt(6)))
 
 
+def test_scale_as_an_argument_is_the_box_of_that_scale():
+    """realization(box, z, scale=s) equals the realization of the box of the model scaled
+    beforehand (scale_uncertainty, the box at scale 1): to the last bit with a concrete s,
+    to rounding traced under jit (one trace for two scales; the compiler may fuse a
+    multiply and an add); the family of a box leaves its scale out."""
+    u = Uncertainty(
+        true_params=(ParamSpread("k1", 0.05, "normal"), ParamSpread("k4", 0.2)),
+        payload=Payload(0.3), x1_spread=(0.1, 0.0), x2_spread=(0.2, 0.1),
+        sinusoid=Sinusoid((1.0, 0.5), (0.5, 5.0), 2), noise=Noise((0.3, 0.1), 10.0, 3),
+        step=Step((2.0, 1.0), (0.5, 1.5)), x1_std=(1e-3, 1e-3))
+    box = uncertainty_box(ARM, u)
+    z = latent_of_key(box, jax.random.key(5), 3)
+    traces = []
+
+    @jax.jit
+    def mapped(s, zz):
+        traces.append(1)
+        return jax.vmap(lambda row: realization(box, row, scale=s))(zz)
+
+    for s in (1.5, 0.7):
+        want = _rows(uncertainty_box(ARM, scale_uncertainty(u, s)), z)  # pre-scaled model
+        assert uncertainty_box(ARM, u, scale=s).family == box.family
+        _assert_rows_equal(want, mapped(jnp.asarray(s), z))
+        got = jax.vmap(lambda row, s=s: realization(box, row, scale=s))(jnp.asarray(z))
+        for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(got), strict=True):
+            if jnp.issubdtype(a.dtype, jnp.floating):
+                np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert len(traces) == 1
+    with pytest.raises(ValueError, match="scale"):
+        realization(box, z[0], scale=-1.0)
+    with pytest.raises(ValueError, match="spread"):
+        realization(box, z[0], scale=6.0)  # k4's spread 1.2: refused as for the box
+
+
 def test_measurement_noise_key_is_fixed_or_off():
     box = uncertainty_box(SPACECRAFT)
     z = np.zeros(box.dim)

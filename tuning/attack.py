@@ -139,46 +139,51 @@ def badness(metrics, lost_error: float):
     return jnp.where(bad, jnp.asarray(DIVERGED_BADNESS, b.dtype), b), bad
 
 
-def _one(target: Target, gains, z):
+def _one(target: Target, gains, scale, z):
     if target.fixed:
         idx = np.asarray([i for i, _ in target.fixed])
         z = z.at[idx].set(jnp.asarray([v for _, v in target.fixed], z.dtype))
-    r = realization(target.box, z)
+    r = realization(target.box, z, scale=scale)
     m = run_metrics(target.loop, gains, r.true_params, r.model_params, r.x0,
                     r.disturbance_params, r.measurement_params, target.config)
     return badness(m, target.lost_error)
 
 
-# The compiled programs, one per (law, box, horizon, window, threshold, fixed coordinates):
-# a new target of the same description (another job, other gains of the same kind) reuses
-# them.
+# The compiled programs, one per (law, box family, horizon, window, threshold, fixed
+# coordinates): the box's scale is an argument of the program, so the boxes of every scale of
+# one uncertainty model share it, and a new target of the same description (another job,
+# other gains of the same kind) reuses it.
 _COMPILED: dict = {}
 
 
 def _compiled(target: Target, which: str):
     loop = target.loop
-    key = (target.program, target.box, loop.num_steps, loop.measurement is not None,
+    key = (target.program, target.box.family, loop.num_steps, loop.measurement is not None,
            target.config, target.lost_error, target.fixed, which)
     fn = _COMPILED.get(key)
     if fn is None:
         if which == "forward":
-            fn = jax.jit(jax.vmap(lambda g, z: _one(target, g, z), in_axes=(None, 0)))
+            fn = jax.jit(jax.vmap(lambda g, s, z: _one(target, g, s, z), in_axes=(None, None, 0)))
         else:
-            def vg(g, z):
-                (b, bad), grad = jax.value_and_grad(lambda zz: _one(target, g, zz),
+            def vg(g, s, z):
+                (b, bad), grad = jax.value_and_grad(lambda zz: _one(target, g, s, zz),
                                                     has_aux=True)(z)
                 ok = jnp.all(jnp.isfinite(grad)) & ~bad
                 return b, bad, jnp.where(ok, grad, jnp.zeros_like(grad))
 
-            fn = jax.jit(jax.vmap(vg, in_axes=(None, 0)))
+            fn = jax.jit(jax.vmap(vg, in_axes=(None, None, 0)))
         _COMPILED[key] = fn
     return fn
+
+
+def _scale(target: Target):
+    return jnp.asarray(target.box.scale, jnp.asarray(target.box.scenario.x0.x1).dtype)
 
 
 def evaluate(target: Target, gains, z) -> tuple[np.ndarray, np.ndarray]:
     """Badness ``(B,)`` and diverged flags ``(B,)`` of a batch ``z`` (B, d), forward only."""
     z = target.box.check(z, batch=True)
-    b, bad = _compiled(target, "forward")(gains, jnp.asarray(z))
+    b, bad = _compiled(target, "forward")(gains, _scale(target), jnp.asarray(z))
     return np.asarray(b), np.asarray(bad)
 
 
@@ -189,7 +194,7 @@ def value_and_grad(target: Target, gains, z):
     (flagged by ``diverged``; its badness is :data:`DIVERGED_BADNESS`).
     """
     z = target.box.check(z, batch=True)
-    b, bad, g = _compiled(target, "grad")(gains, jnp.asarray(z))
+    b, bad, g = _compiled(target, "grad")(gains, _scale(target), jnp.asarray(z))
     return np.asarray(b), np.asarray(bad), np.asarray(g)
 
 
@@ -216,13 +221,14 @@ def measure_grad_cost(target: Target, gains, batch: int, repeats: int = 2,
     zf = rng.uniform(-1, 1, (fb, target.box.dim))
     fwd = _compiled(target, "forward")
     vg = _compiled(target, "grad")
+    s = _scale(target)
     for f, a in ((fwd, z), (fwd, zf), (vg, z)):
-        jax.block_until_ready(f(gains, a))
+        jax.block_until_ready(f(gains, s, a))
     times = {"f": [], "ff": [], "g": []}
     for _ in range(int(repeats)):
         for k, f, a in (("f", fwd, z), ("ff", fwd, zf), ("g", vg, z)):
             t0 = time.perf_counter()
-            jax.block_until_ready(f(gains, a))
+            jax.block_until_ready(f(gains, s, a))
             times[k].append(time.perf_counter() - t0)
     f, ff, g = (min(times[k]) for k in ("f", "ff", "g"))
     return {"batch": int(batch), "forward_batch": fb, "forward_s": f,

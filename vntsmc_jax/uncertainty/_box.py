@@ -92,8 +92,11 @@ class UncertaintyBox:
     """The box of an uncertainty model over a scenario (static, hashable).
 
     Build it with :func:`uncertainty_box`.  ``uncertainty`` is the model already scaled by
-    ``scale``; ``scenario`` gives the nominal values (kept out of the hash: boxes compare by
-    the scenario's name, the scaled model, ``scale`` and ``measurement_seed``).
+    ``scale``, ``base`` the model before scaling; ``scenario`` gives the nominal values
+    (kept out of the hash: boxes compare by the scenario's name, the models, ``scale`` and
+    ``measurement_seed``).  :attr:`family` is the same without the scale: the boxes of one
+    family differ only by the factor on ``base``'s spreads, which :func:`realization` takes
+    as a (traceable) argument.
     """
 
     scenario: Any = dataclasses.field(compare=False, repr=False)
@@ -102,6 +105,13 @@ class UncertaintyBox:
     measurement_seed: int | None
     coordinates: tuple
     scenario_name: str
+    base: Uncertainty = dataclasses.field(repr=False)
+
+    @property
+    def family(self) -> tuple:
+        """Hashable key of the boxes that differ from this one by ``scale`` only: the
+        scenario's name, the unscaled model and the measurement seed."""
+        return (self.scenario_name, self.base, self.measurement_seed)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -221,10 +231,17 @@ def uncertainty_box(scenario, uncertainty: Uncertainty | None = None, *, scale: 
         raise ValueError(f"measurement_seed must be an int or None, got {measurement_seed!r}")
     u = default_uncertainty(scenario) if uncertainty is None else uncertainty
     validate_uncertainty(u, scenario)
-    u = scale_uncertainty(u, s)
-    validate_uncertainty(u, scenario)
+    base = u
+    u = _scaled_checked(base, s, scenario)
     return UncertaintyBox(scenario, u, s, None if measurement_seed is None
-                          else int(measurement_seed), _layout(u, scenario), scenario.name)
+                          else int(measurement_seed), _layout(u, scenario), scenario.name,
+                          base)
+
+
+def _scaled_checked(base: Uncertainty, s: float, scenario) -> Uncertainty:
+    u = scale_uncertainty(base, s)
+    validate_uncertainty(u, scenario)
+    return u
 
 
 # -- the map ----------------------------------------------------------------------------------
@@ -245,13 +262,13 @@ def _unit(z):
     return 0.5 * (z + 1.0)
 
 
-def _perturb(params, spreads, cur: _Cursor):
+def _perturb(params, spreads, cur: _Cursor, f):
     out = {}
     for sp in spreads:
         v = jnp.asarray(getattr(params, sp.field))
         shape = v.shape if sp.independent else ()
         xi = _xi_scale(sp.distribution) * cur.take(shape)
-        out[sp.field] = v * (1.0 + sp.spread * xi.astype(v.dtype))
+        out[sp.field] = v * (1.0 + (f * sp.spread).astype(v.dtype) * xi.astype(v.dtype))
     return params._replace(**out)
 
 
@@ -259,7 +276,20 @@ def _arr(v, n, dtype):
     return jnp.zeros((n,), dtype) if v is None else jnp.asarray(v, dtype)
 
 
-def realization(box: UncertaintyBox, z) -> Realizations:
+def _factor(box: UncertaintyBox, scale):
+    """The factor on ``box.base``'s spreads: ``box.scale``, or ``scale`` (checked as
+    :func:`uncertainty_box` checks it when concrete)."""
+    if scale is None:
+        return box.scale
+    if not isinstance(scale, jax.core.Tracer):
+        s = float(np.asarray(scale)) if np.ndim(scale) == 0 else None
+        if s is None or not (math.isfinite(s) and s > 0):
+            raise ValueError(f"scale must be a finite number > 0, got {scale!r}")
+        _scaled_checked(box.base, s, box.scenario)
+    return scale
+
+
+def realization(box: UncertaintyBox, z, *, scale=None) -> Realizations:
     """The realization at ``z``: a :class:`Realizations` row (no batch axis).
 
     Pure and differentiable in ``z`` (``jax.grad``, ``jax.vmap`` over a batch of ``z``;
@@ -267,36 +297,47 @@ def realization(box: UncertaintyBox, z) -> Realizations:
     :func:`~vntsmc_jax.batch_metrics`).  A concrete ``z`` is checked eagerly
     (:meth:`UncertaintyBox.check`); a traced one must have shape ``(d,)``.
 
+    The map reads the unscaled model ``box.base`` and multiplies each of its spreads by
+    the factor where it enters, in the order :func:`~vntsmc_jax.uncertainty.scale_uncertainty`
+    and the sampler use (``(factor · spread) · ξ``), so the values are those of the scaled
+    model.  ``scale`` (default ``box.scale``) may be a traced scalar: one compiled program
+    then serves every box of ``box.family``; ``realization(box, z, scale=s)`` equals
+    ``realization(uncertainty_box(scenario, box.base, scale=s), z)``.
+
     Args:
         box: an :class:`UncertaintyBox`.
         z: (d,) latent coordinates in ``[-1, 1]``.
+        scale: the factor on ``box.base``'s spreads (``None``: ``box.scale``); a concrete
+            value is checked as :func:`uncertainty_box` checks it, a traced one is not.
     """
     if not isinstance(z, jax.core.Tracer):
         box.check(z)
-    sc, u = box.scenario, box.uncertainty
+    f = _factor(box, scale)
+    sc, u = box.scenario, box.base
     n = sc.plant.n
     dtype = jnp.asarray(sc.x0.x1).dtype
     z = jnp.asarray(z, dtype)
     if z.shape != (box.dim,):
         raise ValueError(f"z must have shape ({box.dim},), got {z.shape}")
+    f = jnp.asarray(f, dtype)
     cur = _Cursor(z)
-    true_params = _perturb(sc.true_params, u.true_params, cur)
-    model_params = _perturb(sc.model_params, u.model_params, cur)
+    true_params = _perturb(sc.true_params, u.true_params, cur, f)
+    model_params = _perturb(sc.model_params, u.model_params, cur, f)
     if u.payload is not None:
-        mass = u.payload.mass * _unit(cur.take())
+        mass = (f * u.payload.mass) * _unit(cur.take())
         true_params = sc.payload(true_params, mass, u.payload, sc.true_params)
     x1 = jnp.asarray(sc.x0.x1, dtype)
     x2 = jnp.asarray(sc.x0.x2, dtype)
     w = _xi_scale(u.initial_distribution)
     if u.x1_spread is not None:
-        x1 = x1 + _arr(u.x1_spread, n, dtype) * (w * cur.take((n,)))
+        x1 = x1 + (f * _arr(u.x1_spread, n, dtype)) * (w * cur.take((n,)))
     if u.x2_spread is not None:
-        x2 = x2 + _arr(u.x2_spread, n, dtype) * (w * cur.take((n,)))
+        x2 = x2 + (f * _arr(u.x2_spread, n, dtype)) * (w * cur.take((n,)))
     amps, omegas, phases = [], [], []
     if u.sinusoid is not None:
         s = u.sinusoid
         shape = (s.components, n)
-        amps.append(_arr(s.amplitude, n, dtype)[None] * _unit(cur.take(shape)))
+        amps.append((f * _arr(s.amplitude, n, dtype))[None] * _unit(cur.take(shape)))
         lo, hi = float(s.frequency[0]), float(s.frequency[1])
         omegas.append(TWO_PI * (lo + (hi - lo) * _unit(cur.take(shape))))
         phases.append(TWO_PI * _unit(cur.take(shape)))
@@ -304,7 +345,7 @@ def realization(box: UncertaintyBox, z) -> Realizations:
         s = u.noise
         shape = (s.components, n)
         amps.append(jnp.broadcast_to(
-            _arr(s.std, n, dtype)[None] * math.sqrt(2.0 / s.components), shape))
+            (f * _arr(s.std, n, dtype))[None] * math.sqrt(2.0 / s.components), shape))
         omegas.append(TWO_PI * (float(s.cutoff) * _unit(cur.take(shape))))
         phases.append(TWO_PI * _unit(cur.take(shape)))
     if amps:
@@ -312,7 +353,7 @@ def realization(box: UncertaintyBox, z) -> Realizations:
     else:
         dist = [jnp.zeros((0, n), dtype)] * 3
     if u.step is not None:
-        h = _arr(u.step.height, n, dtype) * cur.take((n,))
+        h = (f * _arr(u.step.height, n, dtype)) * cur.take((n,))
         lo, hi = float(u.step.time[0]), float(u.step.time[1])
         t_on = lo + (hi - lo) * _unit(cur.take())
     else:
@@ -323,7 +364,7 @@ def realization(box: UncertaintyBox, z) -> Realizations:
                                  jnp.zeros((n,), dtype))
     else:
         meas = MeasurementParams(jax.random.key(box.measurement_seed),
-                                 _arr(u.x1_std, n, dtype), _arr(u.x2_std, n, dtype))
+                                 f * _arr(u.x1_std, n, dtype), f * _arr(u.x2_std, n, dtype))
     return Realizations(true_params, model_params, PlantState(x1, x2),
                         DisturbanceParams(*dist, h, t_on), meas)
 
