@@ -21,8 +21,9 @@ from tuning.attack import (
     sensitivity,
     value_and_grad,
 )
+import tuning.attack as attack
 from vntsmc_jax import Metrics, get_scenario
-from vntsmc_jax.uncertainty import uncertainty_box
+from vntsmc_jax.uncertainty import default_uncertainty, scale_uncertainty, uncertainty_box
 
 SC = get_scenario("arm")
 TRACKS, FAILS = SC.gains["NTSMC2"], SC.gains["NTSMC3"]
@@ -110,6 +111,45 @@ def test_gradient_ascent_stays_in_the_box_spends_its_budget_and_repeats(target):
     other = run_attack(target, TRACKS, "random", budget_evals=8, seed=5, options=opt)
     again = run_attack(target, TRACKS, "random", budget_evals=8, seed=5, options=opt)
     assert other.curve_best == again.curve_best
+
+
+def test_every_scale_reuses_one_compiled_program_with_the_values_of_its_own_box(target,
+                                                                              monkeypatch):
+    """The scale is an argument of the compiled programs: a box of another scale of the same
+    model traces nothing new (the map is called only while tracing), and its badness and
+    gradient are those of a box built from the scaled model at scale 1 (another family,
+    compiled apart)."""
+    traces = []
+
+    def counted(box, z, **kw):
+        traces.append(box.scale)
+        return realization(box, z, **kw)
+
+    realization = attack.realization
+    monkeypatch.setattr(attack, "realization", counted)
+    rng = np.random.default_rng(8)
+    z = rng.uniform(-1, 1, (OPT.chunk, target.box.dim))
+    evaluate(target, TRACKS, z)
+    value_and_grad(target, TRACKS, z[:2])
+    before, programs = len(traces), len(attack._COMPILED)
+    other = attack_target(SC, TRACKS, uncertainty_box(SC, scale=0.6), horizon=1.0,
+                          settle_time=0.5)
+    b, bad = evaluate(other, TRACKS, z)
+    vb, _, g = value_and_grad(other, TRACKS, z[:2])
+    assert len(traces) == before and len(attack._COMPILED) == programs
+    b0, _ = evaluate(target, TRACKS, z)
+    assert not np.allclose(b0, b)  # the scale did reach the program
+    apart = uncertainty_box(SC, scale_uncertainty(default_uncertainty(SC), 0.6))
+    assert apart.family != other.box.family
+    alone = attack_target(SC, TRACKS, apart, horizon=1.0, settle_time=0.5)
+    b1, bad1 = evaluate(alone, TRACKS, z)
+    assert len(traces) == before + 1  # the separate family: one trace of its own
+    np.testing.assert_allclose(b, b1, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(bad, bad1)
+    # the gradient program (compiled apart from the forward one) gives the same badness, to
+    # rounding as the closed loop amplifies it
+    np.testing.assert_allclose(vb, b[:2], rtol=1e-8)
+    assert np.all(np.isfinite(g)) and np.any(g != 0)
 
 
 def test_sensitivity_is_the_gradient_at_the_centre(target):
