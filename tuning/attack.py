@@ -57,13 +57,17 @@ Array = jax.Array
 #: lost_error)`` for every built-in scenario (about 15 for the arm's bound of 1e6).
 DIVERGED_BADNESS = 50.0
 #: Evaluations charged for one realization's badness with its gradient (a forward rollout
-#: is 1).  :func:`measure_grad_cost` measures it, and every ``vntsmc verify`` run records
-#: the measurement: a value-and-grad batch over a forward batch of the same size was 9.0 (8
-#: arm plants over 4 s) and 17.6 (4 plants) on the 2-core CPU machine, heavily loaded; per
-#: plant against the forward batches of 16 the methods use it was about 65 there.  Fixed
-#: here, so that a seed's search does not depend on the machine's load; wall times are
-#: reported beside evaluations.
-GRAD_COST = 16.0
+#: is 1), at the methods' batch sizes: the gradient ascent's 16 starts in one value-and-grad
+#: batch, against forward batches of 16 (``AttackOptions``: ``starts = chunk``, so the
+#: backward batch is as full as the forward one).  Measured by :func:`measure_grad_cost`
+#: with ``python benchmarks/attack_efficiency.py --presets --runs results/tune_s0
+#: results/tune_s1 --scales 1.5 --costs-only`` (the folders of ``vntsmc tune --seed S
+#: --out results/tune_sS``) on the 2-core CPU machine (load average 12-16): per plant 8.8
+#: to 10.4 forward rollouts over the paper's four presets and the constant and scheduled
+#: gains of two default tunes, median 9.84 (``docs/verify.md``).  Fixed here, so that a
+#: seed's search does not depend on the machine's load; every ``vntsmc verify`` run and
+#: the benchmark measure it again and record it, and report wall times beside evaluations.
+GRAD_COST = 10.0
 METHODS = ("gradient", "random", "cmaes")
 
 
@@ -241,7 +245,7 @@ class AttackOptions(NamedTuple):
     """Settings of the methods (defaults documented; all sizes fixed: one compile each)."""
 
     chunk: int = 16  # forward batch (random, screening) and CMA-ES population
-    starts: int = 4  # gradient: simultaneous ascents (the batch of its backward pass)
+    starts: int = 16  # gradient: simultaneous ascents (the batch of its backward pass)
     steps: int = 6  # gradient: Adam steps per round
     screen: int = 64  # gradient: screening sample per round (multiple of chunk)
     learning_rate: float = 0.1  # gradient: Adam step (z units)
