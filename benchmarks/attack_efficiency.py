@@ -41,6 +41,7 @@ bound of its cost), and said so.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -82,6 +83,17 @@ def _gains_of(args, vj, sc) -> dict:
     return gains
 
 
+def _reused(path, methods):
+    """``({(gains, scale, seed, method): run}, {(gains, scale): probe})`` of an earlier run
+    file, the runs of the methods not in ``methods`` only (``({}, {})``: none)."""
+    if path is None:
+        return {}, {}
+    d = json.loads(Path(path).read_text())
+    runs = {(r["gains"], r["scale"], r["seed"], r["method"]): r for r in d["runs"]
+            if r["method"] not in methods}
+    return runs, {(p["gains"], p["scale"]): p for p in d.get("probes", [])}
+
+
 def _probe(target, g, n, chunk, evaluate):
     rng = np.random.default_rng(PROBE_SEED)
     z = rng.uniform(-1.0, 1.0, (int(n), target.box.dim))
@@ -107,6 +119,10 @@ def main(argv=None) -> int:
     p.add_argument("--methods", default="gradient,random,cmaes")
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                    help="an AttackOptions field for every method (e.g. steps=8)")
+    p.add_argument("--reuse", default=None, metavar="JSON",
+                   help="an earlier attack_efficiency.json: its runs of the methods not in "
+                        "--methods and its probes fill the table (a variant of one method "
+                        "against the same baselines)")
     p.add_argument("--costs-only", action="store_true",
                    help="compile and measure the grad/forward cost per gains and scale only")
     args = p.parse_args(argv)
@@ -141,6 +157,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     runs, costs, probes, compiles = [], [], [], []
+    reused, old_probes = _reused(args.reuse, methods)
     t_all = time.perf_counter()
     name = "attack_costs.json" if args.costs_only else "attack_efficiency.json"
 
@@ -169,13 +186,16 @@ def main(argv=None) -> int:
                 print(f"{gname} scale {scale:g}: first call {compiles[-1]['seconds']:.1f} s, "
                       f"grad/forward per plant {c['per_realization_ratio']:.2f}", flush=True)
                 continue
-            pr = _probe(target, g, args.probe, opt.chunk, evaluate)
-            pr["gains"], pr["scale"] = gname, scale
+            pr = old_probes.get((gname, scale))
+            if pr is None or pr["plants"] != args.probe:
+                pr = _probe(target, g, args.probe, opt.chunk, evaluate)
+                pr["gains"], pr["scale"] = gname, scale
             probes.append(pr)
             print(f"{gname} scale {scale:g}: first call {compiles[-1]['seconds']:.1f} s, grad/"
                   f"forward per plant {c['per_realization_ratio']:.2f}, probe {pr['failing']}/"
                   f"{pr['plants']} fail", flush=True)
             for seed in args.seeds:
+                runs += [reused[k] for k in sorted(reused) if k[:3] == (gname, scale, seed)]
                 for m in methods:
                     r = run_attack(target, g, m, budget_evals=args.budget_evals, seed=seed,
                                    options=opt)
@@ -190,8 +210,9 @@ def main(argv=None) -> int:
         print(f"grad/forward per plant: median {np.median(r):.3g}, range [{min(r):.3g}, "
               f"{max(r):.3g}] over {len(r)} (gains, scale); GRAD_COST is {GRAD_COST:g}")
         return 0
+    shown = methods + sorted({r["method"] for r in runs} - set(methods))
     (out / "attack_efficiency.md").write_text(table(runs, costs, probes, args.budget_evals,
-                                                    methods))
+                                                    shown, opt._asdict()))
     return 0
 
 
@@ -203,7 +224,7 @@ def best_at(r, seconds):
     return float(b[ok][-1]) if np.any(ok) else -np.inf
 
 
-def table(runs, costs, probes, budget, methods) -> str:
+def table(runs, costs, probes, budget, methods, options=None) -> str:
     cases = {}
     for r in runs:
         cases.setdefault((r["gains"], r["scale"], r["seed"]), {})[r["method"]] = r
@@ -213,6 +234,7 @@ def table(runs, costs, probes, budget, methods) -> str:
              f"Grad/forward cost per plant at the methods' batch sizes, measured per gains and "
              f"scale ({len(costs)}): median {np.median(ratios):.3g}, range "
              f"[{min(ratios):.3g}, {max(ratios):.3g}].", "",
+             f"Options of the runs made here: {options}.", "",
              "Cells: worst badness / evaluations to the first failure / search seconds; "
              "`@t`: worst badness at the case's shortest search time t.", "",
              "| gains | scale | probe fails | seed | t (s) | " + " | ".join(
