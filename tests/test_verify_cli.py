@@ -43,6 +43,9 @@ def test_a_failing_plant_is_exit_1_with_its_files(tmp_path, gains_files, capsys)
     assert set(w["physical"]) >= {"true_params", "x0", "disturbance", "payload_kg"}
     assert w["named"]["payload"].endswith("kg")
     assert d["compile_seconds"] > 0 and d["grad_cost_measured"]["ratio"] > 0
+    tm = d["timings"]
+    assert tm["compile"] == d["compile_seconds"] and tm["figures"] > 0
+    assert tm["job"] >= sum(v for k, v in tm.items() if k != "job")
     for f in ("report.md", "verify_trajectory.png", "verify_curves.png",
               "verify_sensitivity.png"):
         assert (out / f).stat().st_size > 0

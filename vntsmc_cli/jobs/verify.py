@@ -4,8 +4,9 @@ Stages: check everything (the spec, the output folder, the scenario, the gains f
 the scenario's plant and laws, the uncertainty model, the ``--fix`` names against the box)
 before any work; compile the forward and gradient programs (timed apart); the sensitivity
 at the box's centre; each method at the same budget (:func:`tuning.attack.run_attack`);
-then ``verify.json``, ``report.md`` and the figures.  Returns the exit status: 1 when some
-method found a failing plant, else 0.
+then ``verify.json``, ``report.md`` and the figures (``timings`` in ``verify.json``: the
+seconds of each stage).  Returns the exit status: 1 when some method found a failing plant,
+else 0.
 """
 
 from __future__ import annotations
@@ -88,7 +89,10 @@ def _report(d: dict) -> str:
         ff = "-" if r["first_failure"] is None else f"{r['first_failure']:g}"
         lines.append(f"| {name} | {r['badness']:.4g} | {'yes' if r['failed'] else 'no'} | "
                      f"{ff} | {r['evals']:g} | {r['seconds']:.1f} |")
-    lines += ["", f"Compilation {d['compile_seconds']:.1f} s (not in the search times).", "",
+    tm = d["timings"]
+    lines += ["", f"Compilation {d['compile_seconds']:.1f} s (not in the search times); job "
+              f"{tm['job']:.1f} s, of which the trajectories and figures "
+              f"{tm['figures']:.1f} s.", "",
               "## The worst plant", ""]
     top = sorted(w["named"], key=lambda k: -abs(w["named_z"][k]))
     lines += ["| coordinate | z | value |", "| --- | --- | --- |"]
@@ -121,19 +125,24 @@ def verify_job(spec: VerifySpec) -> int:
     out = Path(spec.out)
     out.mkdir(parents=True, exist_ok=True)
     opt = AttackOptions()
+    t_job = time.perf_counter()
     t0 = time.perf_counter()
     evaluate(target, gains, np.zeros((opt.chunk, box.dim)))
     value_and_grad(target, gains, np.zeros((opt.starts, box.dim)))
     compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
     cost = measure_grad_cost(target, gains, opt.starts, repeats=1, forward_batch=opt.chunk)
     sens = sensitivity(target, gains, batch=opt.starts)
+    timings = {"compile": compile_s, "cost_and_sensitivity": time.perf_counter() - t0}
     meter = default_meter(spec.progress)
     results = {}
     for m in spec.methods:
         assert m in METHODS
+        t0 = time.perf_counter()
         results[m] = run_attack(target, gains, m, budget_evals=spec.budget_evals,
                                 seed=spec.seed, falsify=spec.falsify, options=opt,
                                 meter=meter)
+        timings[f"attack_{m}"] = time.perf_counter() - t0
     best = max(results.values(), key=lambda r: r.badness)
     z = target.apply_fixed(best.z)
     # the worst error of the worst plant, from its badness (b = log(worst / lost_error))
@@ -160,7 +169,9 @@ def verify_job(spec: VerifySpec) -> int:
                   "physical": physical(box, z)},
         "methods": {k: r.to_dict() for k, r in results.items()},
         "figures": bool(spec.figures),
+        "timings": timings,
     }
+    t0 = time.perf_counter()
     if spec.figures:
         from .verify_plots import plot_curves, plot_sensitivity, plot_trajectories
 
@@ -175,6 +186,8 @@ def verify_job(spec: VerifySpec) -> int:
         plot_trajectories(runs, out, info)
         plot_curves(d["methods"], out, info)
         plot_sensitivity(sens["gradient"], out, info)
+    timings["figures"] = time.perf_counter() - t0
+    timings["job"] = time.perf_counter() - t_job
     atomic_write_text(out / "report.md", _report(d))
     atomic_write_text(out / "verify.json", dumps(d, indent=1))  # last: the finished marker
     return 1 if d["failed"] else 0
