@@ -5,6 +5,7 @@ equal evaluations (issue 25's targets), on cases of (gains, scale, attack seed).
         [--presets] [--preset-scales S ...] [--runs DIR ...] [--gains NAME=FILE ...] \\
         [--scales 1 1.5 2] [--seeds 0 1] [--budget-evals 480] [--probe 512] [--horizon S] \\
         [--option KEY=VALUE ...] [--costs-only]
+    python benchmarks/attack_efficiency.py --merge A.json B.json --out DIR
 
 Gains: ``--presets`` (the paper's four), ``--runs``: the folders of ``vntsmc tune`` runs (each
 gives its constant-stage gains, ``constant_gains.json``, as ``<folder>:constant`` and its
@@ -83,15 +84,29 @@ def _gains_of(args, vj, sc) -> dict:
     return gains
 
 
-def _reused(path, methods):
-    """``({(gains, scale, seed, method): run}, {(gains, scale): probe})`` of an earlier run
-    file, the runs of the methods not in ``methods`` only (``({}, {})``: none)."""
-    if path is None:
-        return {}, {}
-    d = json.loads(Path(path).read_text())
-    runs = {(r["gains"], r["scale"], r["seed"], r["method"]): r for r in d["runs"]
-            if r["method"] not in methods}
-    return runs, {(p["gains"], p["scale"]): p for p in d.get("probes", [])}
+def merge(paths, out: Path) -> int:
+    """``--merge``: the table of earlier run files (later runs replace earlier ones of the
+    same gains, scale, seed and method; probes and costs of every file)."""
+    runs, costs, probes, budget, options = {}, [], {}, None, []
+    for path in paths:
+        d = json.loads(Path(path).read_text())
+        for r in d["runs"]:
+            runs[(r["gains"], r["scale"], r["seed"], r["method"])] = r
+        costs += d["grad_cost_measured"]
+        probes.update({(p["gains"], p["scale"]): p for p in d["probes"]})
+        if budget not in (None, d["budget_evals"]):
+            raise SystemExit(f"--merge: {path} has budget {d['budget_evals']:g}, not {budget:g}")
+        budget = d["budget_evals"]
+        options.append(d["options"])
+    rows = list(runs.values())
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    out.mkdir(parents=True, exist_ok=True)
+    text = table(rows, costs, list(probes.values()), budget, methods,
+                 " then ".join(map(str, options)))
+    text += "\nMerged from: " + ", ".join(map(str, paths)) + "\n"
+    (out / "attack_efficiency.md").write_text(text)
+    print(text)
+    return 0
 
 
 def _probe(target, g, n, chunk, evaluate):
@@ -119,13 +134,16 @@ def main(argv=None) -> int:
     p.add_argument("--methods", default="gradient,random,cmaes")
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                    help="an AttackOptions field for every method (e.g. steps=8)")
-    p.add_argument("--reuse", default=None, metavar="JSON",
-                   help="an earlier attack_efficiency.json: its runs of the methods not in "
-                        "--methods and its probes fill the table (a variant of one method "
-                        "against the same baselines)")
+    p.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                   help="run nothing: the table of earlier attack_efficiency.json files, a "
+                        "later file's runs replacing an earlier one's of the same (gains, "
+                        "scale, seed, method): a variant of one method against the same "
+                        "baselines")
     p.add_argument("--costs-only", action="store_true",
                    help="compile and measure the grad/forward cost per gains and scale only")
     args = p.parse_args(argv)
+    if args.merge:
+        return merge(args.merge, Path(args.out))
 
     from vntsmc_cli._jax_setup import configure_jax
 
@@ -157,7 +175,6 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     runs, costs, probes, compiles = [], [], [], []
-    reused, old_probes = _reused(args.reuse, methods)
     t_all = time.perf_counter()
     name = "attack_costs.json" if args.costs_only else "attack_efficiency.json"
 
@@ -186,16 +203,13 @@ def main(argv=None) -> int:
                 print(f"{gname} scale {scale:g}: first call {compiles[-1]['seconds']:.1f} s, "
                       f"grad/forward per plant {c['per_realization_ratio']:.2f}", flush=True)
                 continue
-            pr = old_probes.get((gname, scale))
-            if pr is None or pr["plants"] != args.probe:
-                pr = _probe(target, g, args.probe, opt.chunk, evaluate)
-                pr["gains"], pr["scale"] = gname, scale
+            pr = _probe(target, g, args.probe, opt.chunk, evaluate)
+            pr["gains"], pr["scale"] = gname, scale
             probes.append(pr)
             print(f"{gname} scale {scale:g}: first call {compiles[-1]['seconds']:.1f} s, grad/"
                   f"forward per plant {c['per_realization_ratio']:.2f}, probe {pr['failing']}/"
                   f"{pr['plants']} fail", flush=True)
             for seed in args.seeds:
-                runs += [reused[k] for k in sorted(reused) if k[:3] == (gname, scale, seed)]
                 for m in methods:
                     r = run_attack(target, g, m, budget_evals=args.budget_evals, seed=seed,
                                    options=opt)
@@ -210,9 +224,8 @@ def main(argv=None) -> int:
         print(f"grad/forward per plant: median {np.median(r):.3g}, range [{min(r):.3g}, "
               f"{max(r):.3g}] over {len(r)} (gains, scale); GRAD_COST is {GRAD_COST:g}")
         return 0
-    shown = methods + sorted({r["method"] for r in runs} - set(methods))
     (out / "attack_efficiency.md").write_text(table(runs, costs, probes, args.budget_evals,
-                                                    shown, opt._asdict()))
+                                                    methods, opt._asdict()))
     return 0
 
 
