@@ -113,6 +113,24 @@ def test_gradient_ascent_stays_in_the_box_spends_its_budget_and_repeats(target):
     assert other.curve_best == again.curve_best
 
 
+def test_the_last_update_is_scored_by_a_forward_batch(target):
+    """A budget of the screening, one gradient step and two plants: the step's update
+    (Adam's first step is lr · g / (|g| + eps), then the box's projection) is what the
+    last two evaluations score, not uniform draws."""
+    opt = OPT._replace(learning_rate=0.05)
+    budget = opt.screen + opt.starts * opt.grad_cost + opt.starts
+    r = run_attack(target, TRACKS, "gradient", budget_evals=budget, seed=6, options=opt)
+    assert (r.forward_rollouts, r.gradient_rollouts) == (opt.screen + opt.starts, opt.starts)
+    screen = np.random.default_rng(6).uniform(-1.0, 1.0, (opt.screen, target.box.dim))
+    b0, _ = evaluate(target, TRACKS, screen)
+    z0 = screen[np.argsort(-b0, kind="stable")[:opt.starts]]
+    _, _, g = value_and_grad(target, TRACKS, z0)
+    z1 = np.clip(z0 + opt.learning_rate * g / (np.abs(g) + 1e-8), -1.0, 1.0)  # optax eps
+    b1, _ = evaluate(target, TRACKS, np.concatenate([z1, z1]))
+    assert r.badness == pytest.approx(max(b0.max(), b1.max()), rel=1e-9, abs=1e-12)
+    assert r.curve_best[-1] == pytest.approx(max(b0.max(), b1.max()), rel=1e-9, abs=1e-12)
+
+
 def test_every_scale_reuses_one_compiled_program_with_the_values_of_its_own_box(target,
                                                                               monkeypatch):
     """The scale is an argument of the compiled programs: a box of another scale of the same

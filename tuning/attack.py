@@ -20,8 +20,10 @@ number, so that a seed gives the same search whatever the machine's load):
 * ``gradient``: a forward-only screening sample of uniform ``z``, then projected gradient
   ascent (``optax.adam``, projected onto the box by ``optax.projections.projection_box``)
   from its ``starts`` worst points at once (``vmap`` over starts: one batched backward
-  pass per step), ``steps`` steps per round; rounds repeat (restarts from a fresh
-  screening sample) until the budget is spent;
+  pass per step), ``steps`` steps per round; the last update of a round (or the one when
+  the next step no longer fits the budget) is scored by a forward batch, so no update goes
+  unevaluated; rounds repeat (restarts from a fresh screening sample) until the budget is
+  spent;
 * ``random``: uniform ``z``;
 * ``cmaes``: CMA-ES (the ``cmaes`` package, bounds ``[-1, 1]^d``) maximizing ``b``.
 
@@ -213,12 +215,14 @@ def sensitivity(target: Target, gains, batch: int = 1) -> dict:
 
 
 def measure_grad_cost(target: Target, gains, batch: int, repeats: int = 2,
-                      forward_batch: int | None = None) -> dict:
+                      forward_batch: int | None = None, warm: bool = False) -> dict:
     """Seconds of a value-and-grad batch of ``batch`` realizations and of forward batches of
     ``batch`` and of ``forward_batch`` (default ``batch``) realizations, all compiled first,
     in the same process.  ``ratio``: grad / forward at the same batch size;
     ``per_realization_ratio``: seconds per realization of the gradient batch over those of
-    the ``forward_batch`` batch (what the methods' batch sizes cost)."""
+    the ``forward_batch`` batch (what the methods' batch sizes cost).  ``warm``: the
+    programs have run at these sizes already (no warm-up call); with ``forward_batch ==
+    batch`` one forward batch serves both ratios."""
     rng = np.random.default_rng(0)
     fb = int(batch) if forward_batch is None else int(forward_batch)
     z = rng.uniform(-1, 1, (int(batch), target.box.dim))
@@ -226,14 +230,17 @@ def measure_grad_cost(target: Target, gains, batch: int, repeats: int = 2,
     fwd = _compiled(target, "forward")
     vg = _compiled(target, "grad")
     s = _scale(target)
-    for f, a in ((fwd, z), (fwd, zf), (vg, z)):
-        jax.block_until_ready(f(gains, s, a))
-    times = {"f": [], "ff": [], "g": []}
+    calls = [("f", fwd, z), ("g", vg, z)] + ([("ff", fwd, zf)] if fb != int(batch) else [])
+    if not warm:
+        for _, f, a in calls:
+            jax.block_until_ready(f(gains, s, a))
+    times = {k: [] for k, _, _ in calls}
     for _ in range(int(repeats)):
-        for k, f, a in (("f", fwd, z), ("ff", fwd, zf), ("g", vg, z)):
+        for k, f, a in calls:
             t0 = time.perf_counter()
             jax.block_until_ready(f(gains, s, a))
             times[k].append(time.perf_counter() - t0)
+    times.setdefault("ff", times["f"])
     f, ff, g = (min(times[k]) for k in ("f", "ff", "g"))
     return {"batch": int(batch), "forward_batch": fb, "forward_s": f,
             "forward_batch_s": ff, "grad_s": g, "ratio": g / f,
@@ -402,14 +409,17 @@ def _gradient(target, gains, book, rng, opt: AttackOptions):
         order = np.argsort(-b, kind="stable")[:opt.starts]
         z = jnp.asarray(screen[order])
         state = tx.init(z)
-        for _ in range(opt.steps):
+        for k in range(opt.steps):
             if book.left() < step_cost:
+                if k:  # the last update, not evaluated yet: a forward batch, then uniform draws
+                    _forward_rows(target, gains, book, np.asarray(z), opt.chunk)
                 _random(target, gains, book, rng, opt)  # spends the rest, then stops
             bz, bad, g = value_and_grad(target, gains, np.asarray(z))
             book.record(np.asarray(z), bz, bad, opt.grad_cost, True)
             # ascent on b: optax minimizes, so its update follows -∂b/∂z
             updates, state = tx.update(-jnp.asarray(g), state, z)
             z = projection_box(optax.apply_updates(z, updates), -1.0, 1.0)
+        _forward_rows(target, gains, book, np.asarray(z), opt.chunk)  # the round's last update
 
 
 def run_attack(target: Target, gains, method: str, *, budget_evals: float, seed: int = 0,

@@ -131,7 +131,8 @@ def verify_job(spec: VerifySpec) -> int:
     value_and_grad(target, gains, np.zeros((opt.starts, box.dim)))
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    cost = measure_grad_cost(target, gains, opt.starts, repeats=1, forward_batch=opt.chunk)
+    cost = measure_grad_cost(target, gains, opt.starts, repeats=1, forward_batch=opt.chunk,
+                             warm=True)
     sens = sensitivity(target, gains, batch=opt.starts)
     timings = {"compile": compile_s, "cost_and_sensitivity": time.perf_counter() - t0}
     meter = default_meter(spec.progress)
