@@ -160,6 +160,7 @@ def _one(target: Target, gains, scale, z):
 # one uncertainty model share it, and a new target of the same description (another job,
 # other gains of the same kind) reuses it.
 _COMPILED: dict = {}
+_RAN: set = set()  # (program, batch size) pairs that have run: compiled, no warm-up needed
 
 
 def _compiled(target: Target, which: str):
@@ -189,7 +190,9 @@ def _scale(target: Target):
 def evaluate(target: Target, gains, z) -> tuple[np.ndarray, np.ndarray]:
     """Badness ``(B,)`` and diverged flags ``(B,)`` of a batch ``z`` (B, d), forward only."""
     z = target.box.check(z, batch=True)
-    b, bad = _compiled(target, "forward")(gains, _scale(target), jnp.asarray(z))
+    fn = _compiled(target, "forward")
+    b, bad = fn(gains, _scale(target), jnp.asarray(z))
+    _RAN.add((fn, len(z)))
     return np.asarray(b), np.asarray(bad)
 
 
@@ -200,7 +203,9 @@ def value_and_grad(target: Target, gains, z):
     (flagged by ``diverged``; its badness is :data:`DIVERGED_BADNESS`).
     """
     z = target.box.check(z, batch=True)
-    b, bad, g = _compiled(target, "grad")(gains, _scale(target), jnp.asarray(z))
+    fn = _compiled(target, "grad")
+    b, bad, g = fn(gains, _scale(target), jnp.asarray(z))
+    _RAN.add((fn, len(z)))
     return np.asarray(b), np.asarray(bad), np.asarray(g)
 
 
@@ -449,8 +454,10 @@ def run_attack(target: Target, gains, method: str, *, budget_evals: float, seed:
                          f"{budget_evals!r}")
     opt = options.check()
     d = target.box.dim
-    evaluate(target, gains, np.zeros((opt.chunk, d)))  # compile outside the clock
-    if method == "gradient":
+    # compile outside the clock (a program that has run at this size already is compiled)
+    if (_compiled(target, "forward"), opt.chunk) not in _RAN:
+        evaluate(target, gains, np.zeros((opt.chunk, d)))
+    if method == "gradient" and (_compiled(target, "grad"), opt.starts) not in _RAN:
         value_and_grad(target, gains, np.zeros((opt.starts, d)))
     bar = (meter or NoMeter()).start(budget, method, "evals")
     book = _Book(budget, falsify, bar, target.apply_fixed)
