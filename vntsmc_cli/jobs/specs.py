@@ -299,9 +299,9 @@ class BenchSpec:
 #: that ``--help`` loads no JAX).
 VERIFY_METHODS = ("gradient", "random", "cmaes")
 #: Evaluations per method of the default ``vntsmc verify`` (forward rollouts of one
-#: realization; a gradient costs ``tuning.attack.GRAD_COST``).  Sized so that the default
-#: run, three methods on the arm, fits 60 s on 2 CPU cores with a warm compilation cache
-#: (``docs/verify.md`` has the measurement).
+#: realization; a gradient costs ``tuning.attack.GRAD_COST``).  Sized for the issue's 60 s
+#: for the default run, three methods on the arm, on 2 CPU cores; ``docs/verify.md`` has
+#: the measurements (not met on the loaded machine: compilation dominates).
 DEFAULT_VERIFY_BUDGET = 400
 
 
