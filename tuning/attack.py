@@ -20,8 +20,10 @@ number, so that a seed gives the same search whatever the machine's load):
 * ``gradient``: a forward-only screening sample of uniform ``z``, then projected gradient
   ascent (``optax.adam``, projected onto the box by ``optax.projections.projection_box``)
   from its ``starts`` worst points at once (``vmap`` over starts: one batched backward
-  pass per step), ``steps`` steps per round; rounds repeat (restarts from a fresh
-  screening sample) until the budget is spent;
+  pass per step), ``steps`` steps per round; the last update of a round (or the one when
+  the next step no longer fits the budget) is scored by a forward batch, so no update goes
+  unevaluated; rounds repeat (restarts from a fresh screening sample) until the budget is
+  spent;
 * ``random``: uniform ``z``;
 * ``cmaes``: CMA-ES (the ``cmaes`` package, bounds ``[-1, 1]^d``) maximizing ``b``.
 
@@ -57,13 +59,17 @@ Array = jax.Array
 #: lost_error)`` for every built-in scenario (about 15 for the arm's bound of 1e6).
 DIVERGED_BADNESS = 50.0
 #: Evaluations charged for one realization's badness with its gradient (a forward rollout
-#: is 1).  :func:`measure_grad_cost` measures it, and every ``vntsmc verify`` run records
-#: the measurement: a value-and-grad batch over a forward batch of the same size was 9.0 (8
-#: arm plants over 4 s) and 17.6 (4 plants) on the 2-core CPU machine, heavily loaded; per
-#: plant against the forward batches of 16 the methods use it was about 65 there.  Fixed
-#: here, so that a seed's search does not depend on the machine's load; wall times are
-#: reported beside evaluations.
-GRAD_COST = 16.0
+#: is 1), at the methods' batch sizes: the gradient ascent's 16 starts in one value-and-grad
+#: batch, against forward batches of 16 (``AttackOptions``: ``starts = chunk``, so the
+#: backward batch is as full as the forward one).  Measured by :func:`measure_grad_cost`
+#: with ``python benchmarks/attack_efficiency.py --presets --runs results/tune_s0
+#: results/tune_s1 --scales 1.5 --costs-only`` (the folders of ``vntsmc tune --seed S
+#: --out results/tune_sS``) on the 2-core CPU machine (load average 12-16): per plant 8.8
+#: to 10.4 forward rollouts over the paper's four presets and the constant and scheduled
+#: gains of two default tunes, median 9.84 (``docs/verify.md``).  Fixed here, so that a
+#: seed's search does not depend on the machine's load; every ``vntsmc verify`` run and
+#: the benchmark measure it again and record it, and report wall times beside evaluations.
+GRAD_COST = 10.0
 METHODS = ("gradient", "random", "cmaes")
 
 
@@ -139,46 +145,54 @@ def badness(metrics, lost_error: float):
     return jnp.where(bad, jnp.asarray(DIVERGED_BADNESS, b.dtype), b), bad
 
 
-def _one(target: Target, gains, z):
+def _one(target: Target, gains, scale, z):
     if target.fixed:
         idx = np.asarray([i for i, _ in target.fixed])
         z = z.at[idx].set(jnp.asarray([v for _, v in target.fixed], z.dtype))
-    r = realization(target.box, z)
+    r = realization(target.box, z, scale=scale)
     m = run_metrics(target.loop, gains, r.true_params, r.model_params, r.x0,
                     r.disturbance_params, r.measurement_params, target.config)
     return badness(m, target.lost_error)
 
 
-# The compiled programs, one per (law, box, horizon, window, threshold, fixed coordinates):
-# a new target of the same description (another job, other gains of the same kind) reuses
-# them.
+# The compiled programs, one per (law, box family, horizon, window, threshold, fixed
+# coordinates): the box's scale is an argument of the program, so the boxes of every scale of
+# one uncertainty model share it, and a new target of the same description (another job,
+# other gains of the same kind) reuses it.
 _COMPILED: dict = {}
+_RAN: set = set()  # (program, batch size) pairs that have run: compiled, no warm-up needed
 
 
 def _compiled(target: Target, which: str):
     loop = target.loop
-    key = (target.program, target.box, loop.num_steps, loop.measurement is not None,
+    key = (target.program, target.box.family, loop.num_steps, loop.measurement is not None,
            target.config, target.lost_error, target.fixed, which)
     fn = _COMPILED.get(key)
     if fn is None:
         if which == "forward":
-            fn = jax.jit(jax.vmap(lambda g, z: _one(target, g, z), in_axes=(None, 0)))
+            fn = jax.jit(jax.vmap(lambda g, s, z: _one(target, g, s, z), in_axes=(None, None, 0)))
         else:
-            def vg(g, z):
-                (b, bad), grad = jax.value_and_grad(lambda zz: _one(target, g, zz),
+            def vg(g, s, z):
+                (b, bad), grad = jax.value_and_grad(lambda zz: _one(target, g, s, zz),
                                                     has_aux=True)(z)
                 ok = jnp.all(jnp.isfinite(grad)) & ~bad
                 return b, bad, jnp.where(ok, grad, jnp.zeros_like(grad))
 
-            fn = jax.jit(jax.vmap(vg, in_axes=(None, 0)))
+            fn = jax.jit(jax.vmap(vg, in_axes=(None, None, 0)))
         _COMPILED[key] = fn
     return fn
+
+
+def _scale(target: Target):
+    return jnp.asarray(target.box.scale, jnp.asarray(target.box.scenario.x0.x1).dtype)
 
 
 def evaluate(target: Target, gains, z) -> tuple[np.ndarray, np.ndarray]:
     """Badness ``(B,)`` and diverged flags ``(B,)`` of a batch ``z`` (B, d), forward only."""
     z = target.box.check(z, batch=True)
-    b, bad = _compiled(target, "forward")(gains, jnp.asarray(z))
+    fn = _compiled(target, "forward")
+    b, bad = fn(gains, _scale(target), jnp.asarray(z))
+    _RAN.add((fn, len(z)))
     return np.asarray(b), np.asarray(bad)
 
 
@@ -189,7 +203,9 @@ def value_and_grad(target: Target, gains, z):
     (flagged by ``diverged``; its badness is :data:`DIVERGED_BADNESS`).
     """
     z = target.box.check(z, batch=True)
-    b, bad, g = _compiled(target, "grad")(gains, jnp.asarray(z))
+    fn = _compiled(target, "grad")
+    b, bad, g = fn(gains, _scale(target), jnp.asarray(z))
+    _RAN.add((fn, len(z)))
     return np.asarray(b), np.asarray(bad), np.asarray(g)
 
 
@@ -204,26 +220,32 @@ def sensitivity(target: Target, gains, batch: int = 1) -> dict:
 
 
 def measure_grad_cost(target: Target, gains, batch: int, repeats: int = 2,
-                      forward_batch: int | None = None) -> dict:
+                      forward_batch: int | None = None, warm: bool = False) -> dict:
     """Seconds of a value-and-grad batch of ``batch`` realizations and of forward batches of
     ``batch`` and of ``forward_batch`` (default ``batch``) realizations, all compiled first,
     in the same process.  ``ratio``: grad / forward at the same batch size;
     ``per_realization_ratio``: seconds per realization of the gradient batch over those of
-    the ``forward_batch`` batch (what the methods' batch sizes cost)."""
+    the ``forward_batch`` batch (what the methods' batch sizes cost).  ``warm``: the
+    programs have run at these sizes already (no warm-up call); with ``forward_batch ==
+    batch`` one forward batch serves both ratios."""
     rng = np.random.default_rng(0)
     fb = int(batch) if forward_batch is None else int(forward_batch)
     z = rng.uniform(-1, 1, (int(batch), target.box.dim))
     zf = rng.uniform(-1, 1, (fb, target.box.dim))
     fwd = _compiled(target, "forward")
     vg = _compiled(target, "grad")
-    for f, a in ((fwd, z), (fwd, zf), (vg, z)):
-        jax.block_until_ready(f(gains, a))
-    times = {"f": [], "ff": [], "g": []}
+    s = _scale(target)
+    calls = [("f", fwd, z), ("g", vg, z)] + ([("ff", fwd, zf)] if fb != int(batch) else [])
+    if not warm:
+        for _, f, a in calls:
+            jax.block_until_ready(f(gains, s, a))
+    times = {k: [] for k, _, _ in calls}
     for _ in range(int(repeats)):
-        for k, f, a in (("f", fwd, z), ("ff", fwd, zf), ("g", vg, z)):
+        for k, f, a in calls:
             t0 = time.perf_counter()
-            jax.block_until_ready(f(gains, a))
+            jax.block_until_ready(f(gains, s, a))
             times[k].append(time.perf_counter() - t0)
+    times.setdefault("ff", times["f"])
     f, ff, g = (min(times[k]) for k in ("f", "ff", "g"))
     return {"batch": int(batch), "forward_batch": fb, "forward_s": f,
             "forward_batch_s": ff, "grad_s": g, "ratio": g / f,
@@ -235,7 +257,7 @@ class AttackOptions(NamedTuple):
     """Settings of the methods (defaults documented; all sizes fixed: one compile each)."""
 
     chunk: int = 16  # forward batch (random, screening) and CMA-ES population
-    starts: int = 4  # gradient: simultaneous ascents (the batch of its backward pass)
+    starts: int = 16  # gradient: simultaneous ascents (the batch of its backward pass)
     steps: int = 6  # gradient: Adam steps per round
     screen: int = 64  # gradient: screening sample per round (multiple of chunk)
     learning_rate: float = 0.1  # gradient: Adam step (z units)
@@ -392,14 +414,17 @@ def _gradient(target, gains, book, rng, opt: AttackOptions):
         order = np.argsort(-b, kind="stable")[:opt.starts]
         z = jnp.asarray(screen[order])
         state = tx.init(z)
-        for _ in range(opt.steps):
+        for k in range(opt.steps):
             if book.left() < step_cost:
+                if k:  # the last update, not evaluated yet: a forward batch, then uniform draws
+                    _forward_rows(target, gains, book, np.asarray(z), opt.chunk)
                 _random(target, gains, book, rng, opt)  # spends the rest, then stops
             bz, bad, g = value_and_grad(target, gains, np.asarray(z))
             book.record(np.asarray(z), bz, bad, opt.grad_cost, True)
             # ascent on b: optax minimizes, so its update follows -∂b/∂z
             updates, state = tx.update(-jnp.asarray(g), state, z)
             z = projection_box(optax.apply_updates(z, updates), -1.0, 1.0)
+        _forward_rows(target, gains, book, np.asarray(z), opt.chunk)  # the round's last update
 
 
 def run_attack(target: Target, gains, method: str, *, budget_evals: float, seed: int = 0,
@@ -429,8 +454,10 @@ def run_attack(target: Target, gains, method: str, *, budget_evals: float, seed:
                          f"{budget_evals!r}")
     opt = options.check()
     d = target.box.dim
-    evaluate(target, gains, np.zeros((opt.chunk, d)))  # compile outside the clock
-    if method == "gradient":
+    # compile outside the clock (a program that has run at this size already is compiled)
+    if (_compiled(target, "forward"), opt.chunk) not in _RAN:
+        evaluate(target, gains, np.zeros((opt.chunk, d)))
+    if method == "gradient" and (_compiled(target, "grad"), opt.starts) not in _RAN:
         value_and_grad(target, gains, np.zeros((opt.starts, d)))
     bar = (meter or NoMeter()).start(budget, method, "evals")
     book = _Book(budget, falsify, bar, target.apply_fixed)
