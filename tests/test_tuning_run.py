@@ -118,6 +118,8 @@ def test_bad_budgets_and_forms_name_the_option(tmp_path):
         run_tuning(out=tmp_path, budget_evals=float("nan"), progress=False)
     with pytest.raises(ValueError, match="--budget-seconds"):
         run_tuning(out=tmp_path, budget_seconds=-1, progress=False)
+    with pytest.raises(ValueError, match="--final-attack-method must be one of gradient"):
+        run_tuning(out=tmp_path, final_attack_method="sgd", progress=False)
     with pytest.raises(ValueError, match="--form"):
         run_tuning(out=tmp_path, form="sometimes", progress=False)
     with pytest.raises(ValueError, match="--stress-factor"):

@@ -98,6 +98,11 @@ def add_robust_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--final-attack-evals", type=float, default=D.final_attack_evals,
                    metavar="N", help="evaluations of the attack on the shipped gains at the "
                                      f"stress scale (default {D.final_attack_evals:g}; 0: off)")
+    p.add_argument("--final-attack-method", default=D.final_attack_method,
+                   choices=("gradient", "random", "cmaes"),
+                   help="the final attack's search (default %(default)s: on the tuned "
+                        "gains' stress box it found failing plants as often as the gradient "
+                        "ascent and CMA-ES, at the lowest cost, docs/verify.md)")
 
 
 def _knot_count(text: str) -> int:
@@ -161,7 +166,8 @@ def spec(args) -> TuneSpec:
                     robust_rounds=args.robust_rounds, robust_plants=args.robust_plants,
                     robust_attack_evals=args.robust_attack_evals,
                     robust_scale=args.robust_scale,
-                    final_attack_evals=args.final_attack_evals)
+                    final_attack_evals=args.final_attack_evals,
+                    final_attack_method=args.final_attack_method)
 
 
 def run(args) -> int:

@@ -28,6 +28,11 @@ def check(spec) -> None:
     if not (isinstance(fe, int | float) and math.isfinite(fe) and (fe == 0 or fe >= 1)):
         raise ValueError(f"{flag('final_attack_evals')} must be 0 (off) or a finite number "
                          f">= 1, got {fe!r}")
+    from tuning.attack import METHODS
+
+    if spec.final_attack_method not in METHODS:
+        raise ValueError(f"{flag('final_attack_method')} must be one of {', '.join(METHODS)}, "
+                         f"got {spec.final_attack_method!r}")
     if not spec.robust:
         return
     if spec.budget_seconds is not None:
@@ -67,6 +72,7 @@ def final_check(spec, job, gains) -> dict | None:
 
     pb, sc = job["problem"], job["scenario"]
     return final_attack(sc, gains, job["uncertainty"], evals=spec.final_attack_evals,
+                        method=spec.final_attack_method,
                         seed=spec.seed + FINAL_ATTACK_SEED_STEP, scale=spec.stress_factor,
                         horizon=pb.eval_loop.num_steps * sc.sampling_period,
                         settle_time=float(pb.weights.settle_time))
@@ -146,7 +152,8 @@ def say_lines(summary: dict) -> list[str]:
                    "added")
     fa = summary.get("final_attack")
     if fa:
-        out.append(f"final attack at scale {fa['scale']:g} ({fa['evals']:.0f} evaluations): "
+        out.append(f"final attack ({fa['method']}) at scale {fa['scale']:g} "
+                   f"({fa['evals']:.0f} evaluations): "
                    f"worst badness {fa['worst_badness']:.3g}, "
                    + ("a failing plant" if fa["failed"] else "no failing plant")
                    + f"; Monte Carlo {_mc(summary)}")

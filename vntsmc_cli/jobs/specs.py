@@ -163,6 +163,7 @@ class TuneSpec:
     robust_attack_evals: float = 512.0  # attack evaluations per round (charged to the budget)
     robust_scale: float | None = None  # the attacked box's scale (None: stress_factor)
     final_attack_evals: float = 512.0  # the attack on the shipped gains (0: off)
+    final_attack_method: str = "random"  # its method (tuning.attack.METHODS; docs/verify.md)
 
     def check(self) -> None:
         """Refuse (``ValueError`` naming the option) an unknown form or an evaluation budget
