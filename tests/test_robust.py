@@ -68,10 +68,12 @@ def test_attack_plants_join_the_training_set_as_their_realizations(failing):
     # the budget: searches and attacks together within it, attacks charged honestly
     cost = attack_units(16.0, attack_horizon=0.1, train_horizon=0.05, train_rows=2)
     assert rec["attack_units_per_round"] == pytest.approx(cost)
-    assert rec["units"] <= BUDGET + 1e-9
     searched = sum(rd["search_units"] for rd in rec["rounds"])
     attacked = sum(1 for rd in rec["rounds"] if "attack" in rd)
+    assert attacked == len(rec["rounds"])  # every search is followed by its attack
     assert rec["units"] == pytest.approx(searched + attacked * cost)
+    # within the budget, up to half of the last query (8 candidates on 2 + added rows)
+    assert rec["units"] <= BUDGET + 0.5 * 8 * rec["rounds"][-1]["train_rows"] / 2 + 1e-9
     assert rows["random"]["units"] == pytest.approx(searched)
     assert rows["random"]["evaluations"] > 0
 
@@ -84,13 +86,32 @@ def test_same_seed_same_result(failing, tmp_path):
     assert rows["random"]["validation"] == rows2["random"]["validation"]
 
 
-def test_the_loop_stops_when_the_attack_finds_no_failing_plant(tmp_path):
+def test_a_clean_attack_ends_the_adding_and_the_rest_of_the_budget_is_searched(tmp_path):
     job = _job(tmp_path, 1e9)
     rows, results, rec = _run(job)
-    assert rec["stop"] == "clean"
-    assert len(rec["rounds"]) == 1 and not rec["rounds"][0]["attack"]["failed"]
-    assert rec["plants"] == []
+    assert rec["stop"] == "clean" and rec["clean_round"] == 0
+    # round 0's attack was clean: round 1 searches with what is left, then is attacked
+    assert [rd["after_clean"] for rd in rec["rounds"]] == [False, True]
+    assert all(not rd["attack"]["failed"] for rd in rec["rounds"])
+    assert rec["plants"] == [] and rec["rounds"][1]["train_rows"] == 2
+    cost = rec["attack_units_per_round"]
+    planned = BUDGET - rec["rounds"][0]["search_units"] - 2 * cost
+    assert rec["rounds"][1]["search_units"] >= planned - 0.5 * 8  # the driver's last half query
+    # the budget is spent (to within half a query of 8 candidates on the 2 rows)
+    assert abs(rec["units"] - BUDGET) <= 0.5 * 8 + 1e-9
+    assert rows["random"]["units"] == pytest.approx(
+        sum(rd["search_units"] for rd in rec["rounds"]))
+    assert rows["random"]["units"] > rec["rounds"][0]["search_units"]
     assert np.isfinite(rows["random"]["test_objective"])
+
+
+def test_a_clean_attack_is_the_last_round_when_nothing_is_left(tmp_path):
+    job = _job(tmp_path, 1e9)
+    rows, results, rec = run_robust(job, ("random",), job["evaluator"].theta0,
+                                    budget_evals=BUDGET, seed=5, robustness=False,
+                                    options=OPTS._replace(rounds=1))
+    assert rec["stop"] == "clean" and rec["clean_round"] == 0 and len(rec["rounds"]) == 1
+    assert abs(rec["units"] - BUDGET) <= 0.5 * 8 + 1e-9
 
 
 def test_options_are_checked():

@@ -95,6 +95,8 @@ class ProblemEvaluator:
         # set replicated (forward queries only; a gradient query keeps one device).
         self._spread = None
         devices = list(devices or ())
+        #: the devices the candidates are spread over (as given)
+        self.devices = tuple(devices)
         if self._points_sharding is None and len(devices) > 1:
             mesh = jax.sharding.Mesh(np.asarray(devices), ("candidates",))
             self._spread = (len(devices),

@@ -11,12 +11,16 @@ Round ``r`` of one stage of a tuning job (:func:`run_robust`):
    its own seed and ``attack_evals / plants`` evaluations) over the uncertainty box at
    ``scale`` (default the stress set's, :data:`~tuning.defaults.STRESS_FACTOR`) on the
    validation horizon and settle time, each returning its worst plant ``z``;
-3. if no plant fails (every badness ``<= 0``: tracked, not diverged), the loop **stops**
-   (``stop = "clean"``); otherwise the distinct plants found (at most ``plants``) are
-   **added** to the training set as rows ``realization(box, z)``
-   (:func:`~vntsmc_jax.uncertainty.realization`), and the next round starts.  It also
-   stops after ``rounds`` rounds (``"rounds"``) or when the budget cannot pay for another
-   search and attack (``"budget"``).
+3. if a plant fails (badness ``> 0``: lost tracking or diverged), the distinct plants found
+   (at most ``plants``) are **added** to the training set as rows ``realization(box, z)``
+   (:func:`~vntsmc_jax.uncertainty.realization`), and the next round starts.  If none
+   fails (the round is ``clean``), what is left of the budget is not thrown away: one last
+   round searches with all of it (less one attack) on the training set as it is (every
+   plant added so far), and attacks its incumbent again; its plants, if it finds failing
+   ones, are added too (they reach a later stage's training set) but no round follows.
+   The loop ends after that round (``stop = "clean"`` if its attack was clean), after
+   ``rounds`` rounds (``"rounds"``), or when the budget cannot pay for another search and
+   attack (``"budget"``); ``clean_round`` is the first round whose attack was clean.
 
 The training batch grows by up to ``plants`` rows a round, so each round compiles its own
 training programs (one compile per round and shape; ``compile_seconds`` of each round is
@@ -31,7 +35,11 @@ realization-seconds.  An attack of ``E`` attack evaluations (rollouts of one rea
 the attack horizon ``T_a``; one with its gradient costs the attack's ``grad_cost``) is
 charged ``E · T_a / (T_train · B0)`` units (:func:`attack_units`).  The first round's search
 gets ``first_share`` of the budget (less the reserve for every round's attack); each later
-round an equal share of what is left.
+round an equal share of what is left; the last round, and the round after a clean attack,
+all that is left, less its attack.  Each search is followed by the attack reserved for it, so the loop spends the
+stage's budget as a standard run does (a search may overrun its share by less than half a
+query, the driver's rule, as a standard run's may), unless a method stops early or the
+loop is interrupted.
 
 Why the stress scale: the tuned gains of ``vntsmc tune`` rarely have a failing plant in the
 training-scale box (the Monte Carlo test set of that box failed 0 of 64), so an attack
@@ -130,12 +138,13 @@ def with_training(job: dict, train) -> dict:
     """A copy of ``job`` (:func:`tuning.run.setup`) whose problem trains on ``train``.
 
     The problem is a shallow copy with ``train`` replaced (its validation program is the
-    job's: compiled once); the evaluator is new (its training programs take the batch's
-    shape, so a new size compiles anew).
+    job's: compiled once); the evaluator is new, on the job's evaluator's devices (its
+    training programs take the batch's shape, so a new size compiles anew).
     """
     pb = copy.copy(job["problem"])
     pb.train = train
-    return {**job, "problem": pb, "evaluator": ProblemEvaluator(pb)}
+    return {**job, "problem": pb,
+            "evaluator": ProblemEvaluator(pb, devices=job["evaluator"].devices)}
 
 
 def attack_units(evals: float, *, attack_horizon: float, train_horizon: float,
@@ -248,8 +257,8 @@ def run_robust(job: dict, methods, theta0, *, budget_evals: float, seed: int,
     Returns ``({label: row}, {label: RunResult}, record)``: the rows and results of
     :func:`tuning.run.run_methods` (each method's last round, counts summed over rounds,
     scored once on the test and stress sets) and ``record`` (``rounds``: per round the
-    search and the attack, ``stop``, ``plants``: every plant in the training set,
-    ``units``).
+    search (``after_clean``: the round that spent what a clean attack left) and the attack,
+    ``stop``, ``clean_round``, ``plants``: every plant in the training set, ``units``).
     """
     options = options.check()
     if not (math.isfinite(float(budget_evals)) and float(budget_evals) >= 1):
@@ -275,18 +284,20 @@ def run_robust(job: dict, methods, theta0, *, budget_evals: float, seed: int,
     spent = 0.0
     rounds, per_method = [], {n: [] for n in names}
     theta = np.asarray(theta0, dtype=float)
-    stop = "rounds"
+    stop, clean = "rounds", None  # clean: the first round whose attack was clean
     cur = job
     for r in range(options.rounds):
         left, todo = budget - spent, options.rounds - r
-        if r == 0:  # the first search, with every round's attack reserved
+        if clean is not None or todo == 1:  # after a clean attack, or the last round: all
+            search = left - cost  # that is left, less its attack
+        elif r == 0:  # the first search, with every round's attack reserved
             search = min(options.first_share * budget, left - todo * cost)
         else:  # an equal share of what is left, this and the later rounds' attacks reserved
             search = (left - todo * cost) / todo
         if search < MIN_SEARCH_UNITS:  # too little for every planned round: this one only
             search = left - cost
         if search < MIN_SEARCH_UNITS:
-            stop = "budget"
+            stop = stop if clean is not None else "budget"
             break
         cur = job if not rows_added else with_training(job, stack_rows(base, rows_added))
         B = _rows(cur["problem"].train)
@@ -319,14 +330,14 @@ def run_robust(job: dict, methods, theta0, *, budget_evals: float, seed: int,
         if best_label is not None:
             theta = per_method[best_label][-1][0].theta
         rec = {"round": r, "train_rows": B, "added_rows": B - B0, "search_units": used,
-               "methods": searched, "best_method": best_label, "validation": best_val}
+               "methods": searched, "best_method": best_label, "validation": best_val,
+               "after_clean": clean is not None}
         rounds.append(rec)
         if any(v[-1][0].interrupted for v in per_method.values() if v):
             stop = "interrupted"
             break
-        if budget - spent < cost - 1e-9:
-            stop = "budget"
-            break
+        # the attack was reserved when the search was planned: it runs even if the search
+        # overran its share (by less than half a query, the driver's rule)
         gains = ev.gains(theta)
         att = attack_plants(sc, gains, box, evals=options.attack_evals,
                             plants=options.plants, seed=rseed + 1, method=options.method,
@@ -338,14 +349,20 @@ def run_robust(job: dict, methods, theta0, *, budget_evals: float, seed: int,
             log(f"{prefix}round {r}: attack at scale {options.scale:g} ({att['evals']:.0f} "
                 f"evaluations): worst badness {att['worst_badness']:.3g}, "
                 + ("a failing plant" if att["failed"] else "no failing plant"))
+        last = clean is not None  # the round that spent what a clean attack left
         if not att["failed"]:
-            stop = "clean"
-            break
+            stop, clean = "clean", r if clean is None else clean
+            if last:
+                break
+            continue
         for p in att["plants"]:
             plants.append({"z": p["z"], "scale": options.scale, "round": r,
                            "badness": p["badness"], "coordinates": p["coordinates"]})
             rows_added.append(realization(box, np.asarray(p["z"])))
         rec["added"] = len(att["plants"])
+        if last:  # its plants carry to a later stage; nothing is left to search on them
+            stop = "budget"
+            break
     # -- the stage's rows: each method's last round, counts over every round ---------------
     ev, pb = cur["evaluator"], job["problem"]
     rows, results = {}, {}
@@ -364,7 +381,8 @@ def run_robust(job: dict, methods, theta0, *, budget_evals: float, seed: int,
         rows[label]["compile_seconds"] = float(sum(
             rd["methods"].get(name, {}).get("compile_seconds", 0.0) for rd in rounds))
         rows[label]["compile_seconds_paid"] = merged.compile_seconds
-    record = {"rounds": rounds, "stop": stop, "plants": plants, "units": spent,
+    record = {"rounds": rounds, "stop": stop, "clean_round": clean, "plants": plants,
+              "units": spent,
               "budget_units": budget, "attack_units_per_round": cost,
               "options": options._asdict(), "train_rows": B0,
               "attack_horizon": ta, "train_horizon": th}

@@ -93,22 +93,27 @@ def report_section(summary: dict) -> str:
         lines += ["", "## Counterexample-guided tuning (--robust)", "",
                   "Each round searches from the incumbent on the training set, then attacks "
                   f"the incumbent over the uncertainty box at scale {rob['scale']:g} and adds "
-                  "the worst plants found to the training set; the loop stops at the first "
-                  "attack that finds no failing plant (badness <= 0) or when the budget ends. "
+                  "the worst plants found to the training set; after the first attack that "
+                  "finds no failing plant (badness <= 0), one last round searches with the "
+                  "rest of the budget on that training set and is attacked again; the loop "
+                  "also ends after its rounds or when the budget ends. "
                   "Attack evaluations are charged to the search budget "
                   "(`tuning.robust.attack_units`). Badness = log(worst error after the settle "
                   "time / lost_error); > 0 fails.", ""]
         for stage, rec in rob["stages"].items():
+            cr = rec.get("clean_round")
             lines += [f"### Stage {stage}: stopped on {rec['stop']} after "
                       f"{len(rec['rounds'])} round(s), {rec['units']:.0f} of "
-                      f"{rec['budget_units']:.0f} units", "",
+                      f"{rec['budget_units']:.0f} units"
+                      + ("" if cr is None else f"; first clean attack in round {cr}"), "",
                       "| round | training rows | search units | best method | validation | "
                       "attack worst badness | attack verdict | plants added |",
                       "| --- | --- | --- | --- | --- | --- | --- | --- |"]
             for rd in rec["rounds"]:
                 a = rd.get("attack")
                 lines.append(
-                    f"| {rd['round']} | {rd['train_rows']} | {rd['search_units']:.0f} | "
+                    f"| {rd['round']}{' (rest)' if rd.get('after_clean') else ''} | "
+                    f"{rd['train_rows']} | {rd['search_units']:.0f} | "
                     f"{rd['best_method']} | {rd['validation']:.4g} | "
                     + (f"{a['worst_badness']:.3g} | {_verdict(a)} | {rd.get('added', 0)} |"
                        if a else "- | not attacked (budget) | 0 |"))
@@ -143,7 +148,7 @@ def say_lines(summary: dict) -> list[str]:
     for stage, rec in (summary.get("robust") or {}).get("stages", {}).items():
         out.append(f"robust {stage}: {len(rec['rounds'])} round(s), stopped on {rec['stop']}, "
                    f"{sum(1 for p in rec['plants'] if p.get('round') is not None)} plant(s) "
-                   "added")
+                   f"added, {rec['units']:.0f} of {rec['budget_units']:.0f} units")
     fa = summary.get("final_attack")
     if fa:
         out.append(f"final attack at scale {fa['scale']:g} ({fa['evals']:.0f} evaluations): "
