@@ -24,6 +24,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "smoothed, alpha, ivw, hybrid, hybrid-lbfgs, random-hybrid, guided, "
                         "prox-linear, prox-hybrid "
                         "(comma-separated)")
+    p.add_argument("--schedule-method", default=D.schedule_method, metavar="M",
+                   help="the schedule stage's methods instead (same names; default: as "
+                        "--method), e.g. --schedule-method prox-linear keeps --method auto's "
+                        "random search on the constant stage")
     p.add_argument("--train", type=int, default=D.train, help="training realizations")
     p.add_argument("--validate", type=int, default=D.validate, help="validation realizations")
     p.add_argument("--test", type=int, default=D.test, help="test realizations (reported only)")
@@ -83,8 +87,9 @@ def add_robust_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robust", action="store_true",
                    help="counterexample-guided tuning: rounds of search, each followed by an "
                         "attack on the incumbent whose worst plants join the training set; "
-                        "stops at the first attack that finds no failing plant or when the "
-                        "budget ends (attack evaluations are charged to --budget-evals)")
+                        "after the first attack that finds no failing plant, one last round "
+                        "searches with the rest of the budget and is attacked again (attack "
+                        "evaluations are charged to --budget-evals)")
     p.add_argument("--robust-rounds", type=int, default=D.robust_rounds, metavar="R",
                    help=f"at most R rounds per stage (default {D.robust_rounds})")
     p.add_argument("--robust-plants", type=int, default=D.robust_plants, metavar="P",
@@ -153,6 +158,7 @@ def spec(args) -> TuneSpec:
     return TuneSpec(config=args.config, controller=args.controller, init=args.init,
                     train=args.train, validate=args.validate, test=args.test,
                     stress=args.stress, stress_factor=args.stress_factor, method=args.method,
+                    schedule_method=args.schedule_method,
                     budget_evals=args.budget_evals, budget_seconds=args.budget_seconds,
                     seed=args.seed, out=args.out, resume=args.resume, plant=args.plant,
                     schedule=schedule_option(args), form=args.form,

@@ -139,6 +139,7 @@ class TuneSpec:
     controller: str = "avntsmc"
     init: str = "paper"  # "paper" (the scenario's preset of that controller) or a gains file
     method: str = "auto"
+    schedule_method: str | None = None  # the schedule stage's methods (None: as method)
     train: int = SPLIT_SIZES.train
     validate: int = SPLIT_SIZES.validate
     test: int = SPLIT_SIZES.test

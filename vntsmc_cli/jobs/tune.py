@@ -113,8 +113,8 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
     Stages: (0) the boundary layer ς is widened by forward simulations (the paper's
     ς = 0.001 loop chatters and its gradient overflows), the start of the first stage;
     (1) each method (``"auto"``: :data:`~tuning.run.AUTO_METHODS`, on a schedule
-    :data:`~tuning.run.AUTO_SCHEDULE_METHODS`) searches for its share of the budget through the one
-    batched evaluator, decisions on the validation set only; (2) every method's best
+    :data:`~tuning.run.AUTO_SCHEDULE_METHODS`; the schedule stage's are ``schedule_method``
+    when given) searches for its share of the budget through the one batched evaluator, decisions on the validation set only; (2) every method's best
     gains and the scenario's presets are scored once on the test and stress sets.
 
     Budget: ``budget_evals`` evaluation units for the whole job (default
@@ -166,6 +166,9 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
         raise FileNotFoundError(f"--resume: no checkpoint_<method>.json in {out}")
     stages = {"constant": ("constant",), "schedule": ("schedule",),
               "both": ("constant", "schedule")}[form]
+    stage_methods = {stage: resolve_methods(  # unknown names refused before any work
+        (spec.schedule_method or method) if stage == "schedule" else method,
+        scheduled=stage == "schedule") for stage in stages}
     shares = ({"constant": CONSTANT_SHARE, "schedule": 1 - CONSTANT_SHARE} if form == "both"
               else {stages[0]: 1.0})
     main = jax.process_index() == 0
@@ -194,7 +197,7 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
         else:  # the schedule starts at the tuned constant gains (zero weights)
             theta0 = ev.flatten(to_raw(job["par"], constant_gains))
         theta_start[stage] = theta0
-        names = resolve_methods(method, scheduled=stage == "schedule")
+        names = stage_methods[stage]
         share = shares[stage] / len(names)
         be = None if budget_evals is None else float(budget_evals) * share
         bs = None if budget_seconds is None else float(budget_seconds) * share
