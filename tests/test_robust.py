@@ -131,14 +131,21 @@ def test_cli_flag_runs_end_to_end_and_writes_the_rounds(tmp_path):
                                "weights": {"settle_time": 0.0}}))
     out = tmp_path / "run"
     rc = main(["tune", "--robust", "--config", str(cfg), "--train", "2", "--validate", "2",
-               "--test", "2", "--stress", "2", "--form", "constant", "--method", "random",
-               "--budget-evals", "60", "--robust-rounds", "2", "--robust-attack-evals", "16",
+               "--test", "2", "--stress", "2", "--form", "both", "--method", "random",
+               "--schedule-method", "prox-linear", "--budget-evals", "120",
+               "--robust-rounds", "2", "--robust-attack-evals", "16",
                "--final-attack-evals", "16", "--out", str(out)])
     assert rc == 0
     s = json.loads((out / "summary.json").read_text())
-    rec = s["robust"]["stages"]["constant"]
-    assert len(rec["rounds"]) >= 1 and "attack" in rec["rounds"][0]
-    assert rec["stop"] in ("clean", "budget", "rounds")
+    assert s["config"]["budget"]["constant"]["methods"] == ["random"]
+    assert s["config"]["budget"]["schedule"]["methods"] == ["prox-linear"]
+    for stage in ("constant", "schedule"):
+        rec = s["robust"]["stages"][stage]
+        assert len(rec["rounds"]) >= 1 and "attack" in rec["rounds"][0]
+        assert rec["stop"] in ("clean", "budget", "rounds")
+    rec = s["robust"]["stages"]["schedule"]
+    assert rec["rounds"][0]["methods"]["prox-linear"]["units"] > 0
+    assert s["methods"]["schedule:prox-linear"]["evaluations"] > 0
     assert s["final_attack"]["evals"] == pytest.approx(16.0)
     text = (out / "report.md").read_text()
     assert "Counterexample-guided tuning" in text and "Final attack" in text
@@ -153,4 +160,8 @@ def test_bad_robust_input_is_refused_before_work(tmp_path):
         run_tuning(out=tmp_path / "b", robust=True, budget_seconds=5.0, progress=False)
     with pytest.raises(ValueError, match="rounds"):
         run_tuning(out=tmp_path / "c", robust=True, robust_rounds=0, progress=False)
+    with pytest.raises(ValueError, match="unknown method"):
+        run_tuning(out=tmp_path / "d", robust=True, schedule_method="annealing",
+                   progress=False)
     assert not (tmp_path / "a" / "widened_raw.json").exists()
+    assert not (tmp_path / "d").exists()
