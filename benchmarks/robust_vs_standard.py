@@ -6,7 +6,8 @@ options after ``--`` go to every run; ``--skip-existing`` reuses a run folder th
 ``summary.json``). ``--variant NAME:FLAGS`` (repeatable) replaces the one robust run by
 named ones, ``vntsmc tune --robust FLAGS`` into ``OUT/NAME/seedS`` (e.g. ``--variant robust
 --variant "robust-prox:--schedule-method prox-linear"``). Then it attacks each run's
-``tuned_gains.json`` afresh: a
+``tuned_gains.json`` afresh (kept in the run folder as ``fresh_attack.json``, reused by
+``--skip-existing`` when its settings are the same): a
 :func:`tuning.attack.run_attack` search (``--method``, ``--attack-evals`` evaluations,
 ``--attack-seed``, another seed than any the runs used) over the uncertainty box at
 ``--scale`` (default 1.5, the stress set's), on the validation horizon and settle time.
@@ -47,6 +48,22 @@ def _tune(seed: int, out: Path, extra: list[str], skip: bool) -> dict:
 
 
 def _attack(run: Path, s: dict, a) -> dict:
+    """The fresh attack on ``run``'s shipped gains, kept in ``run/fresh_attack.json`` with
+    its settings; ``--skip-existing`` reuses one made with the same settings (the attack
+    is deterministic: same gains, settings and seed, same result)."""
+    key = {"method": a.method, "evals": a.attack_evals, "seed": a.attack_seed,
+           "scale": a.scale, "config": a.config}
+    path = run / "fresh_attack.json"
+    if a.skip_existing and path.exists():
+        kept = json.loads(path.read_text())
+        if kept.get("settings") == key:
+            return kept["result"]
+    out = _fresh_attack(run, s, a)
+    path.write_text(json.dumps({"settings": key, "result": out}, indent=1))
+    return out
+
+
+def _fresh_attack(run: Path, s: dict, a) -> dict:
     from tuning.attack import AttackOptions, attack_target, run_attack
     from tuning.run import default_horizons, load_config, uncertainty_of
     from vntsmc_jax import get_scenario, load_gains
