@@ -206,8 +206,8 @@ def main(argv=None) -> int:
                           and row["targets"][k]["robust_attack_clean"])
                      for row in rows if k in row["targets"]) for k in variants}
     lines += [""] + [f"{k}: attack clean and lower badness than standard on {n} of "
-                     f"{sum(k in row['targets'] for row in rows)} seeds." for k, n in
-                     totals.items()]
+                     f"{m} seeds." for k, n in totals.items()
+                     if (m := sum(k in row["targets"] for row in rows))]
     (out / "robust_vs_standard.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
