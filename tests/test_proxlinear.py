@@ -265,6 +265,27 @@ def test_added_realizations_are_used():
     assert np.linalg.norm(b.theta - 3.0) < np.linalg.norm(a.theta - 3.0)
 
 
+class HugeRow(Scenarios):
+    """Realization 0 the worst, its Jacobian row finite but with an overflowing norm (as a
+    plant near divergence gives)."""
+
+    def per(self, points):
+        v, jac = super().per(points)
+        v[:, 0] += 100.0
+        jac[:, 0] *= 1e300
+        return v, jac
+
+
+def test_a_jacobian_row_whose_norm_overflows_is_a_constant_realization():
+    """Such a row would make the first step length 0 (radius / inf); it is taken as
+    constant, as a non-finite one is, and the other realizations are still lowered."""
+    ev = HugeRow(k=2)
+    r = run_method(prox_linear(), ev, np.zeros(2), budget_evals=200, patience=0,
+                   progress=False)
+    assert r.train < float(ev.objective(np.zeros(2))[0])
+    assert np.all(np.isfinite(r.theta))
+
+
 def test_registered_methods():
     m, h = METHODS["prox-linear"](), METHODS["prox-hybrid"]()
     assert (m.name, m.uses_gradient, m.estimator) == ("prox-linear", True, "pathwise")

@@ -46,7 +46,8 @@ Losses the linearization cannot change (a realization that lost tracking pays a 
 ``w_div``) enter ``h`` as constants: from a start where many runs fail the step stalls,
 which is why ``prox-hybrid`` takes prox-linear leaps from CMA-ES's incumbent
 (:func:`~tuning.methods.hybrid.hybrid`).  Non-finite losses are taken as constants just
-above the largest finite one, non-finite Jacobian rows as zero (constant realizations).
+above the largest finite one, non-finite Jacobian rows, and rows whose norm overflows, as
+zero (constant realizations).
 
 The method asks ``per`` queries (:class:`~tuning.methods.base.Query`); an evaluator
 without per-realization answers is one realization (``B = 1``), and the step is then a
@@ -277,7 +278,8 @@ class ProxState(NamedTuple):
 
 def _clean(per: np.ndarray, jac: np.ndarray | None):
     """Non-finite losses: constants just above the largest finite one; non-finite Jacobian
-    rows (and those of non-finite losses): zero.  None if no loss is finite."""
+    rows, those whose norm overflows (a plant near divergence) and those of non-finite
+    losses: zero.  None if no loss is finite."""
     per = np.array(per, dtype=float)
     ok = np.isfinite(per)
     if not ok.any():
@@ -287,7 +289,8 @@ def _clean(per: np.ndarray, jac: np.ndarray | None):
     if jac is None:
         return per, None
     jac = np.array(jac, dtype=float)
-    bad = ~ok | ~np.all(np.isfinite(jac), axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = ~ok | ~np.isfinite(np.linalg.norm(jac, axis=1))
     jac[bad] = 0.0
     return per, jac
 
@@ -367,7 +370,7 @@ def prox_linear(risk: str = "cvar", alpha: float = 0.25, radius: float = 0.1,
                 order = np.argsort(-per, kind="stable")[:k]
                 g = jac[order].mean(axis=0)
                 gn = float(np.linalg.norm(g))
-                if not gn > 0:
+                if not (gn > 0 and radius / gn > 0):
                     return state._replace(finished=True)
                 t = radius / gn
             return state._replace(t=t, finished=_bound_done(state, t))
