@@ -36,10 +36,10 @@ the attack horizon ``T_a``; one with its gradient costs the attack's ``grad_cost
 charged ``E · T_a / (T_train · B0)`` units (:func:`attack_units`).  The first round's search
 gets ``first_share`` of the budget (less the reserve for every round's attack); each later
 round an equal share of what is left; the last round, and the round after a clean attack,
-all that is left, less its attack.  Each search is followed by the attack reserved for it, so the loop spends the
-stage's budget as a standard run does (a search may overrun its share by less than half a
-query, the driver's rule, as a standard run's may), unless a method stops early or the
-loop is interrupted.
+all that is left, less its attack.  Each search is followed by the attack reserved for it,
+so the loop spends the stage's budget as a standard run does (a search may overrun its
+share by less than half a query, the driver's rule, as a standard run's may), unless a
+method stops early or the loop is interrupted.
 
 Why the stress scale: the tuned gains of ``vntsmc tune`` rarely have a failing plant in the
 training-scale box (the Monte Carlo test set of that box failed 0 of 64), so an attack
