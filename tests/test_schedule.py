@@ -168,7 +168,9 @@ def _soft_loop_and_gains(variable):
     return ARM.closed_loop(sg, horizon=H), sg
 
 
-@pytest.mark.parametrize("variable", ["time", "error"])
+# The error-scheduled law's gradient check compiles its own programs (25 s on 2 cores): slow;
+# the time-scheduled one runs by default.
+@pytest.mark.parametrize("variable", ["time", pytest.param("error", marks=pytest.mark.slow)])
 def test_gradient_wrt_weights_matches_central_differences(variable):
     loop, sg = _soft_loop_and_gains(variable)
     _, tp, mp, x0 = ARM.arguments(sg)

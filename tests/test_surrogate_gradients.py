@@ -171,6 +171,9 @@ CONFIGS = {  # name: GradientOptions keywords
 }
 
 
+# Five value_and_grad programs and a finite-difference sweep (about 2 min of compiling on 2
+# cores): the tests on this fixture are slow.  The default run checks the exact gradient of
+# the tuning objective against central differences in tests/test_tuning_problem.py.
 @pytest.fixture(scope="module")
 def measured():
     """Widened paper gains (ς = 0.05), 2 realizations, a 0.05 s window in which the
@@ -210,23 +213,27 @@ def measured():
     return {"out": out, "rows": rows, "fd": fd, "saturated": np.asarray(sat)}
 
 
+@pytest.mark.slow
 def test_surrogate_losses_are_the_exact_ones(measured):
     assert float(np.mean(np.max(measured["saturated"], axis=-1))) > 0.05  # it saturates
     losses = {name: loss for name, (loss, _) in measured["out"].items()}
     assert len(set(losses.values())) == 1, losses  # forward: bit for bit
 
 
+@pytest.mark.slow
 def test_exact_gradient_matches_central_differences(measured):
     r = measured["rows"]["exact"]
     assert r["cos_fd"] > 1 - 1e-9 and r["rel_fd"] < 1e-5, r
 
 
+@pytest.mark.slow
 def test_vanishing_width_gives_the_exact_pathwise_gradient(measured):
     """The custom derivatives are live (every part, saturation included), at a width far
     below every scale of the loop: the exact gradient to round-off."""
     assert measured["rows"]["w=1e-9, all parts"]["rel_exact"] < 1e-12
 
 
+@pytest.mark.slow
 def test_controller_surrogate_against_central_differences(measured):
     rows = measured["rows"]
     assert rows["w=0.1"]["cos_fd"] > 0.9999 and rows["w=0.1"]["rel_fd"] < 5e-3, rows["w=0.1"]
@@ -235,6 +242,7 @@ def test_controller_surrogate_against_central_differences(measured):
     assert rows["w=1"]["rel_fd"] > rows["w=0.1"]["rel_fd"] > rows["exact"]["rel_fd"]
 
 
+@pytest.mark.slow
 def test_saturation_surrogate_is_another_gradient_where_the_torque_saturates(measured):
     """Saturated samples pass a gradient the exact objective does not have: on this
     saturating loop it is far from central differences at a width where the controller's
