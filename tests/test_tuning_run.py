@@ -9,8 +9,11 @@ import pytest
 from test_finished_runs import snapshot
 
 from tuning.run import default_horizons, resolve_methods
+from vntsmc_cli import build_parser
 from vntsmc_cli.jobs.outdir import FinishedRunError
+from vntsmc_cli.jobs.specs import CONSTANT_SHARE
 from vntsmc_cli.jobs.tune import run_tuning
+from vntsmc_cli.tune import spec
 from vntsmc_jax import get_scenario, load_gains
 
 
@@ -90,7 +93,7 @@ def test_the_default_budget_is_reproducible_and_both_forms_are_tuned(tmp_path):
     cfg.write_text(json.dumps({"train_horizon": 0.04, "validate_horizon": 0.08,
                                "weights": {"settle_time": 0.0}}))
     kw = dict(config=cfg, train=2, validate=2, test=2, stress=2, budget_evals=48,
-              progress=False, figures=False,
+              constant_share=0.5, progress=False, figures=False,
               schedule={"knots": 2, "variable": "time", "fields": ("lam",)}, form="both")
     a = run_tuning(out=tmp_path / "a", **kw)
     first = snapshot(tmp_path / "a")
@@ -104,7 +107,9 @@ def test_the_default_budget_is_reproducible_and_both_forms_are_tuned(tmp_path):
     assert again["summary.json"][1] > first["summary.json"][1]  # written again
     assert set(a["methods"]) == {"constant:random", "schedule:cmaes"}
     assert a["config"]["reproducible"] and a["config"]["budget_evals"] == 48
-    assert a["config"]["budget"]["constant"]["evals_per_method"] == 12
+    assert a["config"]["constant_share"] == 0.5
+    assert a["config"]["budget"]["constant"]["evals_per_method"] == 24
+    assert a["config"]["budget"]["schedule"]["evals_per_method"] == 24
     for r in a["methods"].values():
         assert r["test_failed"] == r["test_diverged"] + r["test_lost"]
         assert r["stop"] == "budget" and "restarts" in r["stop_rule"]
@@ -122,3 +127,13 @@ def test_bad_budgets_and_forms_name_the_option(tmp_path):
         run_tuning(out=tmp_path, form="sometimes", progress=False)
     with pytest.raises(ValueError, match="--stress-factor"):
         run_tuning(out=tmp_path, stress_factor=-1, progress=False)
+    for share in (0, 1, float("nan")):
+        with pytest.raises(ValueError, match="--constant-share"):
+            run_tuning(out=tmp_path, constant_share=share, progress=False)
+    assert not any(tmp_path.iterdir())  # refused before any work
+
+
+def test_the_constant_share_flag_reaches_the_spec():
+    parse = build_parser().parse_args
+    assert spec(parse(["tune"])).constant_share == CONSTANT_SHARE
+    assert spec(parse(["tune", "--constant-share", "0.1"])).constant_share == 0.1

@@ -45,6 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--budget-seconds", type=float, default=D.budget_seconds, metavar="S",
                    help="search budget in wall-clock seconds instead (for equal-time "
                         "comparisons; the result then depends on the machine's speed and load)")
+    p.add_argument("--constant-share", type=float, default=D.constant_share, metavar="F",
+                   help="share of the budget of the constant stage of --form both (default "
+                        f"{D.constant_share:g}; the schedule stage gets the rest)")
     p.add_argument("--seed", type=int, default=D.seed)
     p.add_argument("--out", default=D.out)
     p.add_argument("--resume", action="store_true",
@@ -154,7 +157,8 @@ def spec(args) -> TuneSpec:
                     train=args.train, validate=args.validate, test=args.test,
                     stress=args.stress, stress_factor=args.stress_factor, method=args.method,
                     budget_evals=args.budget_evals, budget_seconds=args.budget_seconds,
-                    seed=args.seed, out=args.out, resume=args.resume, plant=args.plant,
+                    constant_share=args.constant_share, seed=args.seed, out=args.out,
+                    resume=args.resume, plant=args.plant,
                     schedule=schedule_option(args), form=args.form,
                     distributed=args.distributed, overwrite=args.overwrite,
                     robust=args.robust,

@@ -147,6 +147,7 @@ class TuneSpec:
     form: str | None = None  # None: "schedule" when a schedule is given, else DEFAULT_FORM
     budget_evals: float | None = None  # None (and no budget_seconds): DEFAULT_BUDGET_EVALS
     budget_seconds: float | None = None
+    constant_share: float = CONSTANT_SHARE  # the constant stage's share of a "both" budget
     seed: int = 0
     out: str | Path = "results/tune"
     resume: bool = False
@@ -165,12 +166,16 @@ class TuneSpec:
     final_attack_evals: float = 512.0  # the attack on the shipped gains (0: off)
 
     def check(self) -> None:
-        """Refuse (``ValueError`` naming the option) an unknown form or an evaluation budget
-        that is not a whole number >= 1, before anything starts."""
+        """Refuse (``ValueError`` naming the option) an unknown form, an evaluation budget
+        that is not a whole number >= 1 or a constant share outside (0, 1), before
+        anything starts."""
         if self.form is not None and self.form not in FORMS:
             raise ValueError(f"{flag('form')} must be one of {', '.join(FORMS)}, got "
                              f"{self.form!r}")
         check_budget_evals(self.budget_evals)
+        c = self.constant_share
+        if not (isinstance(c, numbers.Real) and math.isfinite(c) and 0 < c < 1):
+            raise ValueError(f"{flag('constant_share')} must be a number in (0, 1), got {c!r}")
 
 
 def _check_host_devices(count: int | None) -> None:

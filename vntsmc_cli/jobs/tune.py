@@ -44,7 +44,6 @@ from .outdir import refuse_finished
 from .report import initial_label, plot_progress, write_figures, write_report
 from .schedule_report import plot_schedules
 from .specs import (
-    CONSTANT_SHARE,
     DEFAULT_BUDGET_EVALS,
     DEFAULT_FORM,
     DEFAULT_SCHEDULE,
@@ -120,7 +119,8 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
     Budget: ``budget_evals`` evaluation units for the whole job (default
     :data:`~.specs.DEFAULT_BUDGET_EVALS`; deterministic, so the same command and seed give the same
     ``tuned_gains.json`` on the same machine and software, whatever its speed or load),
-    shared by the stages (:data:`~.specs.CONSTANT_SHARE` to the constant stage of ``"both"``) and
+    shared by the stages (``constant_share``, default :data:`~.specs.CONSTANT_SHARE`, to the
+    constant stage of ``"both"``) and
     equally by the methods of a stage; or ``budget_seconds`` of search (not reproducible
     across machines or loads; for equal-time comparisons).  Compilation, the ς widening,
     validation, test and figures come on top.
@@ -166,7 +166,8 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
         raise FileNotFoundError(f"--resume: no checkpoint_<method>.json in {out}")
     stages = {"constant": ("constant",), "schedule": ("schedule",),
               "both": ("constant", "schedule")}[form]
-    shares = ({"constant": CONSTANT_SHARE, "schedule": 1 - CONSTANT_SHARE} if form == "both"
+    share_c = spec.constant_share
+    shares = ({"constant": share_c, "schedule": 1 - share_c} if form == "both"
               else {stages[0]: 1.0})
     main = jax.process_index() == 0
     progress = progress and main
@@ -283,6 +284,7 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
                    "validate": validate, "test": test, "stress": stress, "seed": seed,
                    "stress_factor": stress_factor, "form": form,
                    "methods": list(rows), "budget": budgets,
+                   **({"constant_share": shares["constant"]} if form == "both" else {}),
                    "budget_evals": budget_evals, "budget_seconds": budget_seconds,
                    "grad_cost": GRAD_COST, "reproducible": budget_seconds is None,
                    "lost_error": pb.weights.lost_error,
