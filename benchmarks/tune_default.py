@@ -106,11 +106,12 @@ def main(argv=None) -> int:
         result["repeat_identical"] = same
         print("seed 0 twice: tuned_gains.json", "identical" if same else "DIFFERENT")
     (out / "tune_default.json").write_text(json.dumps(result, indent=1))
-    lines = ["| seed | constant test (stress) | schedule test (stress) | chosen | "
+    lines = ["| seed | constant validation | schedule validation | constant test (stress) | "
+             "schedule test (stress) | chosen | "
              "chosen failed test / stress | chosen test MSE [rad²] | chosen test TV "
              "[N·m/s] | after / before T_train | final attack: worst badness (failed) | wall [s] | "
              "peak [MB] |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     f = lambda v: "[" + ", ".join(f"{x:.3g}" for x in v) + "]"  # noqa: E731
     for r in per:
         c, sch, ch = r["constant"], r["schedule"], r["chosen"]
@@ -119,7 +120,9 @@ def main(argv=None) -> int:
         attack = (f"{fa['worst_badness']:.3g} ({'yes' if fa['failed'] else 'no'})" if fa
                   else "-")
         lines.append(
-            f"| {r['seed']} | {c['test']:.3g} ({c['stress']:.3g}) | "
+            f"| {r['seed']} | {c['validation']:.4g} | "
+            + (f"{sch['validation']:.4g}" if sch else "-")
+            + f" | {c['test']:.3g} ({c['stress']:.3g}) | "
             + (f"{sch['test']:.3g} ({sch['stress']:.3g})" if sch else "-")
             + f" | {r['best_method']} | {ch['test_failed']} / {ch['stress_failed']} | "
             f"{f(ch['test_mse'])} | {f(ch['test_tv'])} | "
@@ -129,7 +132,9 @@ def main(argv=None) -> int:
     for key in ("constant", "schedule", "chosen"):
         vals = [r[key] for r in per if r[key]]
         if vals:
-            lines.append(f"\n{key}: median test {np.median([v['test'] for v in vals]):.3g}, "
+            lines.append(f"\n{key}: median validation "
+                         f"{np.median([v['validation'] for v in vals]):.4g}, "
+                         f"median test {np.median([v['test'] for v in vals]):.3g}, "
                          f"median stress {np.median([v['stress'] for v in vals]):.3g}, "
                          f"failed test {sum(v['test_failed'] for v in vals)}, "
                          f"stress {sum(v['stress_failed'] for v in vals)}")
