@@ -24,7 +24,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "smoothed, alpha, ivw, hybrid, hybrid-lbfgs, random-hybrid, guided, "
                         "prox-linear, prox-hybrid "
                         "(comma-separated)")
-    p.add_argument("--train", type=int, default=D.train, help="training realizations")
+    p.add_argument("--train", type=int, default=D.train,
+                   help=f"training realizations (default {D.train})")
     p.add_argument("--validate", type=int, default=D.validate, help="validation realizations")
     p.add_argument("--test", type=int, default=D.test, help="test realizations (reported only)")
     p.add_argument("--stress", type=int, default=D.stress,

@@ -28,7 +28,8 @@ from tuning.defaults import GRAD_COST, SPLIT_SIZES, STRESS_FACTOR
 __all__ = ["COMPARE_FINISHED", "CONSTANT_SHARE", "DEFAULT_BUDGET_EVALS",
            "DEFAULT_COMPARE_BUDGET", "DEFAULT_COMPARE_METHODS", "DEFAULT_FORM",
            "DEFAULT_SCHEDULE", "DEFAULT_VERIFY_BUDGET", "EXPORT_FORMATS", "FORMS", "GRAD_COST",
-           "SCHEDULE_COMPARE_METHODS", "STUDY_FINISHED", "TUNE_FINISHED", "VERIFY_METHODS",
+           "SCHEDULE_COMPARE_METHODS", "STUDY_FINISHED", "TUNE_FINISHED", "TUNE_TRAIN",
+           "VERIFY_METHODS",
            "BenchSpec", "CompareSpec", "ExportSpec", "ReproduceSpec", "StudySpec", "TuneSpec",
            "VerifySpec", "check_budget_evals", "flag"]
 
@@ -47,8 +48,15 @@ DEFAULT_FORM = "both"
 #: parameters, zig-zagged by 5-10x between knots and missed joint 1's tracking and torque
 #: variation targets; docs/tuning_targets.md.)
 DEFAULT_SCHEDULE = {"knots": 4, "variable": "time", "fields": None}
-#: Share of the budget of the constant stage of ``--form both``.
-CONSTANT_SHARE = 0.25
+#: Share of the budget of the constant stage of ``--form both``: 100 evaluations of the
+#: default 1000, the schedule's CMA-ES the other 900.  (A quarter before; with
+#: :data:`TUNE_TRAIN` it lowered the validation objective on 4 of 5 seeds and met the
+#: tracking target on all 5; docs/tuning_targets.md.)
+CONSTANT_SHARE = 0.1
+#: Training realizations of ``vntsmc tune``: twice the other jobs' ``SPLIT_SIZES.train``
+#: (16), so that a tuned schedule carries over to the validation arms (about 1.2x the CPU
+#: time of 16; docs/tuning_targets.md).
+TUNE_TRAIN = 32
 #: Search seconds per method and seed of the default comparison (5 seeds x 7 methods
 #: fit in about 20 minutes on 2 CPU cores with compilation and scoring).
 DEFAULT_COMPARE_BUDGET = 20.0
@@ -139,7 +147,7 @@ class TuneSpec:
     controller: str = "avntsmc"
     init: str = "paper"  # "paper" (the scenario's preset of that controller) or a gains file
     method: str = "auto"
-    train: int = SPLIT_SIZES.train
+    train: int = TUNE_TRAIN
     validate: int = SPLIT_SIZES.validate
     test: int = SPLIT_SIZES.test
     stress: int = SPLIT_SIZES.stress
