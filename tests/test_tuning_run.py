@@ -11,7 +11,7 @@ from test_finished_runs import snapshot
 from tuning.run import default_horizons, resolve_methods
 from vntsmc_cli import build_parser
 from vntsmc_cli.jobs.outdir import FinishedRunError
-from vntsmc_cli.jobs.specs import CONSTANT_SHARE
+from vntsmc_cli.jobs.specs import CONSTANT_SHARE, TUNE_TRAIN
 from vntsmc_cli.jobs.tune import run_tuning
 from vntsmc_cli.tune import spec
 from vntsmc_jax import get_scenario, load_gains
@@ -133,7 +133,9 @@ def test_bad_budgets_and_forms_name_the_option(tmp_path):
     assert not any(tmp_path.iterdir())  # refused before any work
 
 
-def test_the_constant_share_flag_reaches_the_spec():
+def test_the_constant_share_and_train_flags_reach_the_spec():
     parse = build_parser().parse_args
     assert spec(parse(["tune"])).constant_share == CONSTANT_SHARE
+    assert spec(parse(["tune"])).train == TUNE_TRAIN  # the tuning job's own default
+    assert spec(parse(["tune", "--train", "16"])).train == 16
     assert spec(parse(["tune", "--constant-share", "0.1"])).constant_share == 0.1
