@@ -28,7 +28,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the schedule stage's methods instead (same names; default: as "
                         "--method), e.g. --schedule-method prox-linear keeps --method auto's "
                         "random search on the constant stage")
-    p.add_argument("--train", type=int, default=D.train, help="training realizations")
+    p.add_argument("--train", type=int, default=D.train,
+                   help=f"training realizations (default {D.train})")
     p.add_argument("--validate", type=int, default=D.validate, help="validation realizations")
     p.add_argument("--test", type=int, default=D.test, help="test realizations (reported only)")
     p.add_argument("--stress", type=int, default=D.stress,
@@ -49,6 +50,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--budget-seconds", type=float, default=D.budget_seconds, metavar="S",
                    help="search budget in wall-clock seconds instead (for equal-time "
                         "comparisons; the result then depends on the machine's speed and load)")
+    p.add_argument("--constant-share", type=float, default=D.constant_share, metavar="F",
+                   help="share of the budget of the constant stage of --form both (default "
+                        f"{D.constant_share:g}; the schedule stage gets the rest)")
     p.add_argument("--seed", type=int, default=D.seed)
     p.add_argument("--out", default=D.out)
     p.add_argument("--resume", action="store_true",
@@ -165,7 +169,8 @@ def spec(args) -> TuneSpec:
                     stress=args.stress, stress_factor=args.stress_factor, method=args.method,
                     schedule_method=args.schedule_method,
                     budget_evals=args.budget_evals, budget_seconds=args.budget_seconds,
-                    seed=args.seed, out=args.out, resume=args.resume, plant=args.plant,
+                    constant_share=args.constant_share, seed=args.seed, out=args.out,
+                    resume=args.resume, plant=args.plant,
                     schedule=schedule_option(args), form=args.form,
                     distributed=args.distributed, overwrite=args.overwrite,
                     robust=args.robust,

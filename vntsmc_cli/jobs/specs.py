@@ -28,7 +28,8 @@ from tuning.defaults import GRAD_COST, SPLIT_SIZES, STRESS_FACTOR
 __all__ = ["COMPARE_FINISHED", "CONSTANT_SHARE", "DEFAULT_BUDGET_EVALS",
            "DEFAULT_COMPARE_BUDGET", "DEFAULT_COMPARE_METHODS", "DEFAULT_FORM",
            "DEFAULT_SCHEDULE", "DEFAULT_VERIFY_BUDGET", "EXPORT_FORMATS", "FORMS", "GRAD_COST",
-           "SCHEDULE_COMPARE_METHODS", "STUDY_FINISHED", "TUNE_FINISHED", "VERIFY_METHODS",
+           "SCHEDULE_COMPARE_METHODS", "STUDY_FINISHED", "TUNE_FINISHED", "TUNE_TRAIN",
+           "VERIFY_METHODS",
            "BenchSpec", "CompareSpec", "ExportSpec", "ReproduceSpec", "StudySpec", "TuneSpec",
            "VerifySpec", "check_budget_evals", "flag"]
 
@@ -47,8 +48,15 @@ DEFAULT_FORM = "both"
 #: parameters, zig-zagged by 5-10x between knots and missed joint 1's tracking and torque
 #: variation targets; docs/tuning_targets.md.)
 DEFAULT_SCHEDULE = {"knots": 4, "variable": "time", "fields": None}
-#: Share of the budget of the constant stage of ``--form both``.
-CONSTANT_SHARE = 0.25
+#: Share of the budget of the constant stage of ``--form both``: 100 evaluations of the
+#: default 1000, the schedule's CMA-ES the other 900.  (A quarter before; with
+#: :data:`TUNE_TRAIN` it lowered the validation objective on 4 of 5 seeds and met the
+#: tracking target on all 5; docs/tuning_targets.md.)
+CONSTANT_SHARE = 0.1
+#: Training realizations of ``vntsmc tune``: twice the other jobs' ``SPLIT_SIZES.train``
+#: (16), so that a tuned schedule carries over to the validation arms (about 1.2x the CPU
+#: time of 16; docs/tuning_targets.md).
+TUNE_TRAIN = 32
 #: Search seconds per method and seed of the default comparison (5 seeds x 7 methods
 #: fit in about 20 minutes on 2 CPU cores with compilation and scoring).
 DEFAULT_COMPARE_BUDGET = 20.0
@@ -140,7 +148,7 @@ class TuneSpec:
     init: str = "paper"  # "paper" (the scenario's preset of that controller) or a gains file
     method: str = "auto"
     schedule_method: str | None = None  # the schedule stage's methods (None: as method)
-    train: int = SPLIT_SIZES.train
+    train: int = TUNE_TRAIN
     validate: int = SPLIT_SIZES.validate
     test: int = SPLIT_SIZES.test
     stress: int = SPLIT_SIZES.stress
@@ -148,6 +156,7 @@ class TuneSpec:
     form: str | None = None  # None: "schedule" when a schedule is given, else DEFAULT_FORM
     budget_evals: float | None = None  # None (and no budget_seconds): DEFAULT_BUDGET_EVALS
     budget_seconds: float | None = None
+    constant_share: float = CONSTANT_SHARE  # the constant stage's share of a "both" budget
     seed: int = 0
     out: str | Path = "results/tune"
     resume: bool = False
@@ -167,12 +176,16 @@ class TuneSpec:
     final_attack_method: str = "random"  # its method (tuning.attack.METHODS; docs/verify.md)
 
     def check(self) -> None:
-        """Refuse (``ValueError`` naming the option) an unknown form or an evaluation budget
-        that is not a whole number >= 1, before anything starts."""
+        """Refuse (``ValueError`` naming the option) an unknown form, an evaluation budget
+        that is not a whole number >= 1 or a constant share outside (0, 1), before
+        anything starts."""
         if self.form is not None and self.form not in FORMS:
             raise ValueError(f"{flag('form')} must be one of {', '.join(FORMS)}, got "
                              f"{self.form!r}")
         check_budget_evals(self.budget_evals)
+        c = self.constant_share
+        if not (isinstance(c, numbers.Real) and math.isfinite(c) and 0 < c < 1):
+            raise ValueError(f"{flag('constant_share')} must be a number in (0, 1), got {c!r}")
 
 
 def _check_host_devices(count: int | None) -> None:
