@@ -114,6 +114,14 @@ def test_a_clean_attack_is_the_last_round_when_nothing_is_left(tmp_path):
     assert abs(rec["units"] - BUDGET) <= 0.5 * 8 + 1e-9
 
 
+def test_a_budget_that_cannot_pay_for_a_search_and_its_attack_is_refused(tmp_path):
+    job = _job(tmp_path, 1e9)
+    cost = attack_units(OPTS.attack_evals, attack_horizon=0.1, train_horizon=0.05, train_rows=2)
+    with pytest.raises(ValueError, match="cannot pay for one search"):
+        run_robust(job, ("random",), job["evaluator"].theta0, budget_evals=cost + 1.0, seed=5,
+                   options=OPTS)
+
+
 def test_options_are_checked():
     with pytest.raises(ValueError, match="rounds"):
         RobustOptions(rounds=0).check()
@@ -133,6 +141,7 @@ def test_cli_flag_runs_end_to_end_and_writes_the_rounds(tmp_path):
     rc = main(["tune", "--robust", "--config", str(cfg), "--train", "2", "--validate", "2",
                "--test", "2", "--stress", "2", "--form", "both", "--method", "random",
                "--schedule-method", "prox-linear", "--budget-evals", "120",
+               "--constant-share", "0.5",
                "--robust-rounds", "2", "--robust-attack-evals", "16",
                "--final-attack-evals", "16", "--out", str(out)])
     assert rc == 0

@@ -275,6 +275,11 @@ def run_robust(job: dict, methods, theta0, *, budget_evals: float, seed: int,
     cost = attack_units(options.attack_evals, attack_horizon=ta, train_horizon=th,
                         train_rows=B0)
     budget = float(budget_evals)
+    if budget - cost < MIN_SEARCH_UNITS:
+        raise ValueError(f"--robust: this stage's budget ({budget:g} units) cannot pay for one "
+                         f"search of {MIN_SEARCH_UNITS:g} units and its attack ({cost:g} "
+                         "units); raise --budget-evals (or the stage's share of it, "
+                         "--constant-share) or lower --robust-attack-evals")
     plants = [dict(p) for p in extra]
     rows_added = []
     for p in plants:
