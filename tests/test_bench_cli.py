@@ -78,13 +78,11 @@ def float64_two_devices(tmp_path_factory, steps):
     return _bench(tmp_path_factory.mktemp("b64"), steps, "--host-devices", "2", "--no-grad")
 
 
-def test_bench_uses_requested_host_devices(tmp_path, steps, float64_two_devices):
-    two = float64_two_devices
-    one = _bench(tmp_path, steps, "--host-devices", "1", "--no-grad", batch=("3",))
-    assert [r["devices"] for r in two] == [2, 2] and [r["devices"] for r in one] == [1]
-    for r, batch in zip(two + one, [3, 2, 3], strict=True):
+def _check_rows(rows, batches, devices):
+    assert [r["devices"] for r in rows] == devices
+    for r, batch in zip(rows, batches, strict=True):
         assert set(r) == KEYS, set(r) ^ KEYS
-        assert r["batch"] == batch and r["steps"] == steps and r["dtype"] == "float64"
+        assert r["batch"] == batch and r["dtype"] == "float64"
         assert r["metrics_dtype"] == "float64"
         assert r["forward_realization_steps_per_s"] > 0 and not r["recompiled"]
         assert r["compile_s"] > 0 and r["compile_warm_s"] > 0 and r["compile_warm_from_cache"]
@@ -95,6 +93,22 @@ def test_bench_uses_requested_host_devices(tmp_path, steps, float64_two_devices)
             r["study_realization_steps_per_s"] / r["forward_realization_steps_per_s"])
         assert r["scheduled_knots"] == 16 and r["scheduled_over_forward"] == pytest.approx(
             r["scheduled_realization_steps_per_s"] / r["forward_realization_steps_per_s"])
+
+
+def test_bench_on_one_device_writes_every_documented_key(tmp_path, steps):
+    one = _bench(tmp_path, steps, "--host-devices", "1", "--no-grad", batch=("3",))
+    _check_rows(one, [3], [1])
+    assert one[0]["steps"] == steps
+
+
+# Two bench processes, one of them on two host devices (about 100 s of compiling on 2
+# cores): slow; the default run checks one process on one device (above).
+@pytest.mark.slow
+def test_bench_uses_requested_host_devices(tmp_path, steps, float64_two_devices):
+    two = float64_two_devices
+    one = _bench(tmp_path, steps, "--host-devices", "1", "--no-grad", batch=("3",))
+    _check_rows(two + one, [3, 2, 3], [2, 2, 1])
+    assert all(r["steps"] == steps for r in two + one)
     # the same realizations, whatever the sharding (batch 3 is padded to 4 on two devices)
     assert two[0]["loss"] == pytest.approx(one[0]["loss"], rel=1e-12)
 

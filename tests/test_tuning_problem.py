@@ -111,6 +111,9 @@ def saturated_problem():
     return make
 
 
+# A saturating loop's value_and_grad and its finite differences (about 45 s of compiling on
+# 2 cores): slow; the exact gradient against central differences runs by default above.
+@pytest.mark.slow
 def test_default_gradient_is_exact_where_the_torque_saturates(saturated_problem):
     pb = saturated_problem()  # the defaults: exact saturation gradient, grad_eps = 0
     raw = to_raw(pb.par)
