@@ -276,10 +276,10 @@ def run_robust(job: dict, methods, theta0, *, budget_evals: float, seed: int,
                         train_rows=B0)
     budget = float(budget_evals)
     if budget - cost < MIN_SEARCH_UNITS:
-        raise ValueError(f"--robust: this stage's budget ({budget:g} units) cannot pay for one "
-                         f"search of {MIN_SEARCH_UNITS:g} units and its attack ({cost:g} "
-                         "units); raise --budget-evals (or the stage's share of it, "
-                         "--constant-share) or lower --robust-attack-evals")
+        raise ValueError(f"the robust loop: this stage's budget ({budget:g} units) cannot pay "
+                         f"for one search of {MIN_SEARCH_UNITS:g} units and its attack "
+                         f"({cost:g} units); raise the budget (or the stage's share of it) "
+                         "or lower the attack's evaluations")
     plants = [dict(p) for p in extra]
     rows_added = []
     for p in plants:
