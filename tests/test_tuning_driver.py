@@ -252,3 +252,34 @@ def test_done_progress_and_callback(capsys):
     quiet = run_method(random_search(), Fake(), THETA0, budget_seconds=math.inf, max_queries=3,
                        progress=False)
     assert quiet.queries == 3 and capsys.readouterr().err == ""
+
+
+class CompilingValidation(Fake):
+    """A validation whose first call compiles a JAX program (as the tuner's does)."""
+
+    def validate(self, point):
+        import jax
+        import jax.numpy as jnp
+
+        if not hasattr(self, "_program"):
+            self._program = jax.jit(lambda x: jnp.sum(jnp.cumsum(jnp.sin(x)) ** 2))
+        t = time.perf_counter()
+        out = float(self._program(jnp.asarray(point)))
+        self.validation_wall = getattr(self, "validation_wall", 0.0) + time.perf_counter() - t
+        return out
+
+
+def test_compile_time_inside_a_validation_counts_as_compile_time():
+    """The first validation compiles its program: that time goes to ``compile_seconds``
+    (as JAX's monitoring events measure it), the rest to ``validation_seconds``."""
+    from tuning.driver import compile_seconds_here
+
+    ev = CompilingValidation()
+    c0 = compile_seconds_here()
+    r = run_method(random_search(), ev, THETA0, budget_evals=40, progress=False)
+    compiled = compile_seconds_here() - c0  # everything this thread compiled in the run
+    assert compiled > 0  # the validation program was traced and compiled
+    assert r.compile_seconds == pytest.approx(compiled, rel=1e-9, abs=1e-12)
+    assert r.validation_seconds + r.compile_seconds == pytest.approx(
+        ev.validation_wall, rel=0.05, abs=0.05)
+    assert 0 <= r.validation_seconds < ev.validation_wall

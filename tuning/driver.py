@@ -13,8 +13,10 @@
   ``value_and_grad`` calls (``eval_seconds``) plus the method's own ``ask``/``tell``
   (``method_seconds``, e.g. CMA-ES's linear algebra).  Compilation does not count: before
   the first query of each new ``(K, grad)`` shape the driver calls ``evaluator.compile(K,
-  grad)`` and adds what it returns to ``compile_seconds``.  Validation does not count
-  either (``validation_seconds``): it costs the same per validation whichever method runs,
+  grad)`` and adds what it returns to ``compile_seconds``, and the time JAX spends
+  compiling during a validation (its first call of the validation program: ``jax.monitoring``
+  events, :func:`compile_seconds_here`) counts there too.  Validation does not count
+  either (``validation_seconds``, the rest of its seconds): it costs the same per validation whichever method runs,
   and ``validate_every`` bounds how often it happens, so counting it would only penalize
   methods whose incumbent improves often.  A query is not started when less than half of
   it (the last query of the same ``(K, grad)`` shape, evaluation and ``tell``) fits in
@@ -60,6 +62,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -73,10 +76,39 @@ from .defaults import GRAD_COST
 from .methods.base import Evaluator, Method, Query, Result, finite_rows, make_result
 from .progress import default_meter
 
-__all__ = ["GRAD_COST", "RESTART_SEED_STEP", "Budget", "Checkpoint", "Clock", "ReplayError",
-           "RunResult", "Validation", "checkpoint_path", "query_cost", "run_method"]
+__all__ = ["COMPILE_EVENTS", "GRAD_COST", "RESTART_SEED_STEP", "Budget", "Checkpoint", "Clock",
+           "ReplayError", "RunResult", "Validation", "checkpoint_path", "compile_seconds_here",
+           "query_cost", "run_method"]
 
 FORMAT = 1
+
+#: ``jax.monitoring`` duration events of compilation: tracing, lowering, XLA compile.
+COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration",
+                  "/jax/core/compile/jaxpr_to_mlir_module_duration",
+                  "/jax/core/compile/backend_compile_duration")
+_COMPILING = threading.local()
+_LISTEN_LOCK = threading.Lock()
+_LISTENING = False
+
+
+def _listen(event: str, duration: float, **_) -> None:
+    if event in COMPILE_EVENTS:
+        _COMPILING.seconds = getattr(_COMPILING, "seconds", 0.0) + float(duration)
+
+
+def compile_seconds_here() -> float:
+    """Seconds JAX has spent compiling (:data:`COMPILE_EVENTS`) in the calling thread since
+    the first call of this function in the process (which starts listening): the difference
+    of two calls is the compile time of the work between them."""
+    global _LISTENING
+    if not _LISTENING:
+        with _LISTEN_LOCK:
+            if not _LISTENING:
+                import jax
+
+                jax.monitoring.register_event_duration_secs_listener(_listen)
+                _LISTENING = True
+    return getattr(_COMPILING, "seconds", 0.0)
 #: The r-th restart re-initializes the method with ``seed + RESTART_SEED_STEP * r``.
 RESTART_SEED_STEP = 7919
 HISTORY = ("event", "seconds", "wall", "queries", "evaluations", "train", "validation",
@@ -370,7 +402,8 @@ class Validation:
     validated last, and ``every`` queries have passed since the last validation (or none
     has been, or it is the ``final`` one); a finite validation objective below the best
     makes it the best, anything else counts towards the patience (``book.stale``).  Its
-    seconds are ``validation_seconds``, not search time; ``agree`` makes every process
+    seconds are ``validation_seconds`` (the compile time in them ``compile_seconds``), not
+    search time; ``agree`` makes every process
     take process 0's objective.
     """
 
@@ -384,9 +417,12 @@ class Validation:
                      or book.queries - book.last_val_query >= self.every))
 
     def run(self, book: _Book, theta, train: float) -> None:
-        t = time.perf_counter()
+        c, t = compile_seconds_here(), time.perf_counter()
         v = float(self.agree(float(self.evaluator.validate(theta))))
-        book.validation_seconds += time.perf_counter() - t
+        dt = time.perf_counter() - t
+        dc = min(max(compile_seconds_here() - c, 0.0), dt)  # a first call compiles
+        book.validation_seconds += dt - dc
+        book.compile_seconds += dc
         book.validated, book.last_val_query = np.array(theta, dtype=float), book.queries
         if math.isfinite(v) and not v >= book.best_val:  # best_val NaN before the first
             book.best_theta, book.best_val, book.best_train = np.array(theta), v, train

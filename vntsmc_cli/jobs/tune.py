@@ -24,7 +24,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from tuning.driver import GRAD_COST
+from tuning.driver import COMPILE_EVENTS, GRAD_COST
 from tuning.parameterization import to_raw
 from tuning.problem import take
 from tuning.run import (
@@ -60,11 +60,6 @@ __all__ = ["TuneSpec", "run_tuning", "say"]
 
 #: Lines of progress, flushed (a log file shows them as they come).
 say = partial(print, flush=True)
-
-#: ``jax.monitoring`` duration events of compilation: tracing, lowering, XLA compile.
-COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration",
-                  "/jax/core/compile/jaxpr_to_mlir_module_duration",
-                  "/jax/core/compile/backend_compile_duration")
 
 
 class _Phases:
