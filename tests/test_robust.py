@@ -1,6 +1,7 @@
 """Counterexample-guided tuning (tuning.robust, vntsmc tune --robust) on tiny configurations."""
 
 import json
+from dataclasses import replace
 
 import jax
 import numpy as np
@@ -131,6 +132,58 @@ def test_options_are_checked():
         RobustOptions(method="annealing").check()
 
 
+def test_robust_flags_reach_the_job_spec():
+    """The command line's robust flags fill the job's spec (what the slow end-to-end run
+    below, and the library tests above, then exercise)."""
+    from vntsmc_cli import build_parser
+    from vntsmc_cli.tune import spec
+
+    args = build_parser().parse_args([
+        "tune", "--robust", "--budget-evals", "120", "--form", "both", "--method", "random",
+        "--schedule-method", "prox-linear", "--robust-rounds", "3", "--robust-plants", "1",
+        "--robust-attack-evals", "48", "--robust-scale", "1.25",
+        "--robust-attack-method", "cmaes", "--final-attack-evals", "32",
+        "--final-attack-method", "gradient"])
+    sp = spec(args)
+    assert sp.robust and sp.budget_evals == 120 and sp.schedule_method == "prox-linear"
+    assert (sp.robust_rounds, sp.robust_plants, sp.robust_attack_evals, sp.robust_scale,
+            sp.robust_attack_method) == (3, 1, 48.0, 1.25, "cmaes")
+    assert (sp.final_attack_evals, sp.final_attack_method) == (32.0, "gradient")
+    from vntsmc_cli.jobs.robust_report import options
+
+    opts = options(sp)
+    assert (opts.rounds, opts.plants, opts.attack_evals, opts.scale, opts.method) == (
+        3, 1, 48.0, 1.25, "cmaes")
+    assert options(replace(sp, robust_scale=None)).scale == sp.stress_factor
+
+
+def test_robust_job_writes_the_rounds(tmp_path):
+    """``vntsmc tune --robust``'s job on a tiny constant-gain problem: the rounds, their
+    attacks and the final attack in ``summary.json`` and ``report.md``."""
+    from vntsmc_cli.jobs.tune import run_tuning
+
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text(json.dumps({"train_horizon": 0.05, "validate_horizon": 0.1,
+                               "weights": {"settle_time": 0.0}}))
+    out = tmp_path / "run"
+    run_tuning(robust=True, config=str(cfg), train=2, validate=2, test=2, stress=2,
+               form="constant", method="random", budget_evals=60, robust_rounds=2,
+               robust_attack_evals=16.0, robust_attack_method="random",
+               final_attack_evals=16.0, figures=False, progress=False, out=out)
+    s = json.loads((out / "summary.json").read_text())
+    rec = s["robust"]["stages"]["constant"]
+    assert len(rec["rounds"]) >= 1 and rec["rounds"][0]["attack"]["method"] == "random"
+    assert rec["stop"] in ("clean", "budget", "rounds")
+    assert s["methods"]["random"]["evaluations"] > 0, sorted(s["methods"])
+    assert s["final_attack"]["evals"] == pytest.approx(16.0)
+    text = (out / "report.md").read_text()
+    assert "Counterexample-guided tuning" in text and "Final attack" in text
+
+
+# Both stages through the command line, prox-linear (its per-realization Jacobian program)
+# inside the loop: about 20 programs to compile, ~90 s on 2 cores; the two tests above and
+# the library tests cover its parts in the default run.
+@pytest.mark.slow
 def test_cli_flag_runs_end_to_end_and_writes_the_rounds(tmp_path):
     from vntsmc_cli import main
 
@@ -143,6 +196,7 @@ def test_cli_flag_runs_end_to_end_and_writes_the_rounds(tmp_path):
                "--schedule-method", "prox-linear", "--budget-evals", "120",
                "--constant-share", "0.5",
                "--robust-rounds", "2", "--robust-attack-evals", "16",
+               "--robust-attack-method", "random",  # the gradient attack: test_attack.py
                "--final-attack-evals", "16", "--out", str(out)])
     assert rc == 0
     s = json.loads((out / "summary.json").read_text())
@@ -156,6 +210,7 @@ def test_cli_flag_runs_end_to_end_and_writes_the_rounds(tmp_path):
     assert rec["rounds"][0]["methods"]["prox-linear"]["units"] > 0
     assert s["methods"]["schedule:prox-linear"]["evaluations"] > 0
     assert s["final_attack"]["evals"] == pytest.approx(16.0)
+    assert rec["rounds"][0]["attack"]["method"] == "random"  # the flag reached the loop
     text = (out / "report.md").read_text()
     assert "Counterexample-guided tuning" in text and "Final attack" in text
 
@@ -169,6 +224,8 @@ def test_bad_robust_input_is_refused_before_work(tmp_path):
         run_tuning(out=tmp_path / "b", robust=True, budget_seconds=5.0, progress=False)
     with pytest.raises(ValueError, match="rounds"):
         run_tuning(out=tmp_path / "c", robust=True, robust_rounds=0, progress=False)
+    with pytest.raises(ValueError, match="--robust-attack-method must be one of"):
+        run_tuning(out=tmp_path / "e", robust=True, robust_attack_method="sgd", progress=False)
     with pytest.raises(ValueError, match="unknown method"):
         run_tuning(out=tmp_path / "d", robust=True, schedule_method="annealing",
                    progress=False)

@@ -104,6 +104,10 @@ def add_robust_arguments(p: argparse.ArgumentParser) -> None:
                                      f"realization; default {D.robust_attack_evals:g})")
     p.add_argument("--robust-scale", type=float, default=D.robust_scale, metavar="S",
                    help="scale of the attacked uncertainty box (default: --stress-factor)")
+    p.add_argument("--robust-attack-method", default=D.robust_attack_method,
+                   choices=("gradient", "random", "cmaes"),
+                   help="the rounds' attack on the incumbent (default %(default)s: the "
+                        "projected gradient ascent from a screening sample, docs/verify.md)")
     p.add_argument("--final-attack-evals", type=float, default=D.final_attack_evals,
                    metavar="N", help="evaluations of the attack on the shipped gains at the "
                                      f"stress scale (default {D.final_attack_evals:g}; 0: off)")
@@ -177,6 +181,7 @@ def spec(args) -> TuneSpec:
                     robust_rounds=args.robust_rounds, robust_plants=args.robust_plants,
                     robust_attack_evals=args.robust_attack_evals,
                     robust_scale=args.robust_scale,
+                    robust_attack_method=args.robust_attack_method,
                     final_attack_evals=args.final_attack_evals,
                     final_attack_method=args.final_attack_method)
 

@@ -30,9 +30,10 @@ def check(spec) -> None:
                          f">= 1, got {fe!r}")
     from tuning.attack import METHODS
 
-    if spec.final_attack_method not in METHODS:
-        raise ValueError(f"{flag('final_attack_method')} must be one of {', '.join(METHODS)}, "
-                         f"got {spec.final_attack_method!r}")
+    for name in ("final_attack_method", "robust_attack_method"):
+        if getattr(spec, name) not in METHODS:
+            raise ValueError(f"{flag(name)} must be one of {', '.join(METHODS)}, "
+                             f"got {getattr(spec, name)!r}")
     if not spec.robust:
         return
     if spec.budget_seconds is not None:
@@ -51,7 +52,8 @@ def options(spec):
 
     scale = spec.stress_factor if spec.robust_scale is None else spec.robust_scale
     return RobustOptions(rounds=spec.robust_rounds, plants=spec.robust_plants,
-                         attack_evals=spec.robust_attack_evals, scale=scale)
+                         attack_evals=spec.robust_attack_evals, scale=scale,
+                         method=spec.robust_attack_method)
 
 
 def run_stage(spec, job, names, theta0, *, budget_evals, prefix, progress, log, extra):

@@ -172,6 +172,7 @@ class TuneSpec:
     robust_plants: int = 2  # attacks (worst plants) per round
     robust_attack_evals: float = 512.0  # attack evaluations per round (charged to the budget)
     robust_scale: float | None = None  # the attacked box's scale (None: stress_factor)
+    robust_attack_method: str = "gradient"  # the rounds' attack (tuning.attack.METHODS)
     final_attack_evals: float = 512.0  # the attack on the shipped gains (0: off)
     final_attack_method: str = "random"  # its method (tuning.attack.METHODS; docs/verify.md)
 
