@@ -71,19 +71,32 @@ def test_sweep_with_values_keeps_log_axes():
     plt.close(fig)
 
 
-def test_reproduce_half_a_second_with_variants_and_gains(tmp_path):
+def _half_a_second(tmp_path, *flags):
     gains = tmp_path / "mine.json"
     save_gains(paper.GAINS["AVNTSMC"]._replace(varsigma=paper.GAINS["AVNTSMC"].varsigma * 50),
                gains)
     out = tmp_path / "rep"
-    assert main(["reproduce", "--horizon", "0.5", "--gains", str(gains), "--out", str(out)]) == 0
-    assert (out / "varsigma_sweep.png").stat().st_size > 10_000
+    assert main(["reproduce", "--horizon", "0.5", "--gains", str(gains), "--out", str(out),
+                 *flags]) == 0
     rep = json.loads((out / "report.json").read_text())
     assert rep["metrics"]["MINE"]["max_error_after_1_5s"] == [None, None]  # undefined here
-    assert len(rep["variants"]) == 12
     assert "the claims about them cannot hold here" in (out / "report.md").read_text()
     with np.load(out / "MINE.npz") as z:
         assert z["t"].shape == (1000,)
+    return out, rep
+
+
+def test_reproduce_half_a_second_with_gains(tmp_path):
+    _, rep = _half_a_second(tmp_path, "--no-variants")
+    assert rep["variants"] == []
+
+
+# The 12 variants are a dozen more loops to compile (~50 s on 2 cores): slow.
+@pytest.mark.slow
+def test_reproduce_half_a_second_with_variants_and_gains(tmp_path):
+    out, rep = _half_a_second(tmp_path)
+    assert (out / "varsigma_sweep.png").stat().st_size > 10_000
+    assert len(rep["variants"]) == 12
 
 
 @pytest.mark.parametrize("value, message", [
