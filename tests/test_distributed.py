@@ -1,8 +1,8 @@
 """Studies on several processes (jax.distributed over loopback, gloo CPU collectives).
 
 Two processes with one CPU device each must give the same ``metrics.npz`` as one process
-with two host devices (bit for bit: each device simulates the same rows) and as one
-process with one device (1e-12, identical divergence flags); a missing peer ends with a
+with two host devices (bit for bit: each device simulates the same rows) and (with
+``-m slow``) as one process with one device (1e-12, identical divergence flags); a missing peer ends with a
 clear error; a tuning step's loss and gradient on a global batch equal one process's.
 """
 
@@ -94,10 +94,12 @@ def load(path) -> dict:
 
 
 # The arm runs in the default test command; the spacecraft (another plant and law, about
-# 80 s more on 2 cores) with -m slow.
-@pytest.mark.parametrize("plant, controller", [
-    ("arm", "NTSMC2"), pytest.param("spacecraft", "AVNTSMC", marks=pytest.mark.slow)])
-def test_two_processes_equal_one_process(tmp_path, plant, controller):
+# 80 s more on 2 cores) with -m slow, and with it the one-device run (1e-12: a third compile;
+# in the default run, test_study_metrics.py checks the sharded batch against the plain one).
+@pytest.mark.parametrize("plant, controller, one_device", [
+    ("arm", "NTSMC2", False),
+    pytest.param("spacecraft", "AVNTSMC", True, marks=pytest.mark.slow)])
+def test_two_processes_equal_one_process(tmp_path, plant, controller, one_device):
     args = ["--plant", plant, "--controller", controller, *TINY]
     results = study_distributed(tmp_path / "p2", *args)
     for rc, text in results:
@@ -106,18 +108,22 @@ def test_two_processes_equal_one_process(tmp_path, plant, controller):
     assert "process 0 writes the outputs" in results[1][1]
     assert sorted(p.name for p in (tmp_path / "p2").iterdir()) == [
         "metrics.npz", "metrics_boxplots.png", "summary.json"]  # process 1 wrote nothing
-    for out, devices in (("d2", 2), ("d1", 1)):
+    for out, devices in (("d2", 2), ("d1", 1))[:2 if one_device else 1]:
         rc, text = study_local(tmp_path / out, devices, *args)
         assert rc == 0, text[-3000:]
-    two, host2, one = (load(tmp_path / d / "metrics.npz") for d in ("p2", "d2", "d1"))
-    assert sorted(two) == sorted(host2) == sorted(one)
+    two, host2 = (load(tmp_path / d / "metrics.npz") for d in ("p2", "d2"))
+    assert sorted(two) == sorted(host2)
     assert two[f"{controller}/rms_error"].shape[0] == 8
     for k in two:
         np.testing.assert_array_equal(two[k], host2[k], err_msg=k)  # the same per-device batch
-        if k.endswith("diverged"):
-            np.testing.assert_array_equal(two[k], one[k], err_msg=k)
-        else:
-            np.testing.assert_allclose(two[k], one[k], rtol=1e-12, atol=1e-300, err_msg=k)
+    if one_device:
+        one = load(tmp_path / "d1" / "metrics.npz")
+        assert sorted(one) == sorted(two)
+        for k in two:
+            if k.endswith("diverged"):
+                np.testing.assert_array_equal(two[k], one[k], err_msg=k)
+            else:
+                np.testing.assert_allclose(two[k], one[k], rtol=1e-12, atol=1e-300, err_msg=k)
     info = json.loads((tmp_path / "p2" / "summary.json").read_text())["info"]
     assert info["processes"] == 2 and info["devices"] == 2
 
