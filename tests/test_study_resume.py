@@ -48,7 +48,7 @@ def _assert_identical(a, b):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
-def test_killed_study_resumes_to_the_uninterrupted_result(tmp_path):
+def test_killed_study_resumes_to_the_uninterrupted_result(tmp_path, capsys):
     ref, out = tmp_path / "ref", tmp_path / "out"
     # The launches share a compilation cache: the first compiles, the others load (what is
     # tested is the checkpoint, and a cached program computes what a compiled one does).
@@ -60,12 +60,18 @@ def test_killed_study_resumes_to_the_uninterrupted_result(tmp_path):
     saved, _ = _kill_after_first_chunk([launch(cli("study", *ARGS, "--out", str(out)))], out)
     assert 1 <= saved < 24 and not (out / "metrics.npz").exists()
 
-    # a new run over the unfinished one, or a resume with other options, is refused
-    rc, text = finish([launch(cli("study", *ARGS, "--out", str(out)))])[0]
-    assert rc == 2 and "pass --resume" in text, text[-2000:]
-    rc, text = finish([launch(cli("study", *ARGS, "--seed", "4", "--out", str(out),
-                                  "--resume"))])[0]
-    assert rc == 2 and "cannot resume" in text and "seed" in text, text[-2000:]
+    # a new run over the unfinished one, or a resume with other options, is refused (in
+    # this process: the refusal comes before any work)
+    from vntsmc_cli import main
+
+    before = sorted((p.name, p.stat().st_mtime_ns) for p in out.rglob("*"))
+    capsys.readouterr()
+    assert main(["study", *ARGS, "--out", str(out)]) == 2
+    assert "pass --resume" in capsys.readouterr().err
+    assert main(["study", *ARGS, "--seed", "4", "--out", str(out), "--resume"]) == 2
+    text = capsys.readouterr().err
+    assert "cannot resume" in text and "seed" in text, text[-2000:]
+    assert sorted((p.name, p.stat().st_mtime_ns) for p in out.rglob("*")) == before
 
     rc, text = finish([launch(cli("study", *ARGS, "--out", str(out), "--resume"))])[0]
     assert rc == 0, text[-3000:]
