@@ -38,6 +38,7 @@ from vntsmc_jax import (
     load_uncertainty,
 )
 from vntsmc_jax.io import atomic_write_text, read_config
+from vntsmc_jax.uncertainty import scale_uncertainty
 from vntsmc_jax.uncertainty import uncertainty_from_dict
 
 from .baseline import continuation
@@ -253,7 +254,7 @@ def check_budget(budget_evals, budget_seconds, *, name: Callable[[str], str] = _
 def setup(*, config=None, controller="avntsmc", init="paper", train=SPLIT_SIZES.train,
           validate=SPLIT_SIZES.validate, test=SPLIT_SIZES.test, stress=SPLIT_SIZES.stress,
           seed=0, plant="arm", stress_factor=STRESS_FACTOR, schedule=None, distributed=False,
-          name: Callable[[str], str] = _plain, candidate_devices=None):
+          name: Callable[[str], str] = _plain, candidate_devices=None, train_scale=1.0):
     """The scenario, initial gains, splits, problem and evaluator of a tuning job.
 
     ``distributed``: the training set is one global batch over every device of every
@@ -266,12 +267,22 @@ def setup(*, config=None, controller="avntsmc", init="paper", train=SPLIT_SIZES.
     by default ``[0, settle_time]`` (:data:`SCHEDULE_SPAN`), so that the constant tail
     after the last knot is trained too).
 
+    ``train_scale``: draw the training set from the uncertainty model with every spread
+    times this factor (the same draws pushed outward: common random numbers); validation,
+    test and stress are drawn as documented whatever it is.
     ``name(option)``: how errors name an option (:func:`check_inputs`).
     ``candidate_devices``: spread each forward query's candidates over these devices
     (:class:`~tuning.evaluator.ProblemEvaluator`; ``None``: one device).
     """
     cfg = load_config(config)
     check_inputs(controller, train, validate, test, stress, stress_factor, name=name)
+    try:
+        ts_ok = math.isfinite(float(train_scale)) and float(train_scale) > 0
+    except (TypeError, ValueError):
+        ts_ok = False
+    if not ts_ok:
+        raise ValueError(f"{name('train_scale')} must be a finite number > 0, "
+                         f"got {train_scale!r}")
     sc = get_scenario(plant)
     if init == "paper":
         g0 = sc.gains[sc.preset(controller)]
@@ -297,6 +308,8 @@ def setup(*, config=None, controller="avntsmc", init="paper", train=SPLIT_SIZES.
     par = parameterize(g0, free=cfg.get("free"), schedule=schedule, horizon=th)
     splits = make_splits(unc, sc, seed=seed, train=train, validate=validate, test=test,
                          stress=stress, stress_factor=stress_factor,
+                         train_uncertainty=None if float(train_scale) == 1.0
+                         else scale_uncertainty(unc, float(train_scale)),
                          global_train=distributed)
     pb = TuningProblem(sc, par, splits.train, splits.validate, weights=weights,
                        gradient=gopts, measurement_noise=unc.has_measurement_noise,

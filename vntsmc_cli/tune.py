@@ -36,6 +36,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="stress realizations: every spread inflated by --stress-factor")
     p.add_argument("--stress-factor", type=float, default=D.stress_factor,
                    help=f"stress spread factor (default {D.stress_factor:g})")
+    p.add_argument("--train-scale", type=float, default=D.train_scale, metavar="F",
+                   help="draw the training realizations with every spread times F (the "
+                        f"same draws pushed outward; default {D.train_scale:g}); validation, "
+                        "test and stress sets are unchanged")
     p.add_argument("--form", choices=FORMS, default=D.form,
                    help="what to tune: constant gains, a gain schedule, or both (constant "
                         "gains, then a schedule from them; the lower validation objective is "
@@ -171,6 +175,7 @@ def spec(args) -> TuneSpec:
     return TuneSpec(config=args.config, controller=args.controller, init=args.init,
                     train=args.train, validate=args.validate, test=args.test,
                     stress=args.stress, stress_factor=args.stress_factor, method=args.method,
+                    train_scale=args.train_scale,
                     schedule_method=args.schedule_method,
                     budget_evals=args.budget_evals, budget_seconds=args.budget_seconds,
                     constant_share=args.constant_share, seed=args.seed, out=args.out,

@@ -57,6 +57,9 @@ CONSTANT_SHARE = 0.1
 #: (16), so that a tuned schedule carries over to the validation arms (about 1.2x the CPU
 #: time of 16; docs/tuning_targets.md).
 TUNE_TRAIN = 32
+#: Spread factor of ``vntsmc tune``'s training set (1: the uncertainty model as it is; the
+#: validation, test and stress sets never change with it).
+TRAIN_SCALE = 1.0
 #: Search seconds per method and seed of the default comparison (5 seeds x 7 methods
 #: fit in about 20 minutes on 2 CPU cores with compilation and scoring).
 DEFAULT_COMPARE_BUDGET = 20.0
@@ -153,6 +156,7 @@ class TuneSpec:
     test: int = SPLIT_SIZES.test
     stress: int = SPLIT_SIZES.stress
     stress_factor: float = STRESS_FACTOR
+    train_scale: float = TRAIN_SCALE  # the training set's spread factor (tuning.run.setup)
     form: str | None = None  # None: "schedule" when a schedule is given, else DEFAULT_FORM
     budget_evals: float | None = None  # None (and no budget_seconds): DEFAULT_BUDGET_EVALS
     budget_seconds: float | None = None

@@ -209,6 +209,7 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
     common = dict(config=config, controller=controller, train=train, validate=validate,
                   test=test, stress=stress, seed=seed, plant=plant,
                   stress_factor=stress_factor, distributed=distributed, name=flag,
+                  train_scale=spec.train_scale,
                   candidate_devices=None if distributed else jax.local_devices())
     rows, results, jobs, stage_of = {}, {}, {}, {}
     phases = _Phases().__enter__()  # left (unregistered) once the summary is made
@@ -326,7 +327,8 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
         "presets": presets, "interrupted": interrupted, "horizon_check": check,
         "config": {"plant": plant, "controller": controller, "train": train,
                    "validate": validate, "test": test, "stress": stress, "seed": seed,
-                   "stress_factor": stress_factor, "form": form,
+                   "stress_factor": stress_factor, "train_scale": spec.train_scale,
+                   "form": form,
                    "methods": list(rows), "budget": budgets,
                    **({"constant_share": shares["constant"]} if form == "both" else {}),
                    "budget_evals": budget_evals, "budget_seconds": budget_seconds,

@@ -1,0 +1,43 @@
+"""``train_scale`` (``vntsmc tune --train-scale``): the training set's spreads times a factor,
+the other sets as they were."""
+
+import jax
+import numpy as np
+import pytest
+
+from tuning.run import setup
+from vntsmc_jax import get_scenario
+from vntsmc_jax.uncertainty import default_uncertainty, sample_realizations, scale_uncertainty
+
+
+def _leaves(r):
+    return [np.asarray(jax.random.key_data(v) if jax.dtypes.issubdtype(v.dtype,
+                                                                        jax.dtypes.prng_key)
+                       else v) for v in jax.tree_util.tree_leaves(r)]
+
+
+def _equal(a, b):
+    return all(np.array_equal(x, y) for x, y in zip(_leaves(a), _leaves(b), strict=True))
+
+
+def test_train_scale_draws_the_training_set_from_the_inflated_model_only():
+    kw = dict(train=3, validate=2, test=2, stress=2, seed=4)
+    base, wide = setup(**kw)["splits"], setup(train_scale=1.25, **kw)["splits"]
+    for which in ("validate", "test", "stress"):
+        assert _equal(getattr(base, which), getattr(wide, which)), which
+    assert not _equal(base.train, wide.train)
+    sc = get_scenario("arm")
+    want = sample_realizations(scale_uncertainty(default_uncertainty(sc), 1.25),
+                               jax.random.fold_in(jax.random.key(4), 1), 3, sc)
+    assert _equal(wide.train, want)
+    # the same draws pushed outward: the true parameters move away from the nominal ones
+    nominal = np.asarray(sc.true_params.k4 if hasattr(sc.true_params, "k4") else 0.0)
+    d0 = np.abs(np.asarray(base.train.true_params.k4) - nominal)
+    d1 = np.abs(np.asarray(wide.train.true_params.k4) - nominal)
+    assert np.all(d1 >= d0) and np.any(d1 > d0)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf"), "wide"])
+def test_a_bad_train_scale_is_refused_before_work(bad):
+    with pytest.raises(ValueError, match="train_scale must be a finite number > 0"):
+        setup(train=2, validate=2, test=2, stress=2, train_scale=bad)
