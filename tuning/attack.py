@@ -145,13 +145,14 @@ def badness(metrics, lost_error: float):
     return jnp.where(bad, jnp.asarray(DIVERGED_BADNESS, b.dtype), b), bad
 
 
-def _one(target: Target, gains, scale, z):
+def _one(target: Target, gains, scale, z, checkpoint: bool = True, block: int | None = None):
     if target.fixed:
         idx = np.asarray([i for i, _ in target.fixed])
         z = z.at[idx].set(jnp.asarray([v for _, v in target.fixed], z.dtype))
     r = realization(target.box, z, scale=scale)
     m = run_metrics(target.loop, gains, r.true_params, r.model_params, r.x0,
-                    r.disturbance_params, r.measurement_params, target.config)
+                    r.disturbance_params, r.measurement_params, target.config, block=block,
+                    checkpoint=checkpoint)
     return badness(m, target.lost_error)
 
 

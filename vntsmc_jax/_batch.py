@@ -48,15 +48,20 @@ def study_loop(scenario, gains=None, *, horizon: float | None = None,
 
 def run_metrics(loop: ClosedLoop, gains, true_params, model_params, x0, disturbance_params=None,
                 measurement_params=None, config: MetricsConfig = MetricsConfig(),
-                block: int | None = None, truncate: int = 0) -> Metrics:
+                block: int | None = None, truncate: int = 0,
+                checkpoint: bool = True) -> Metrics:
     """Metrics of one rollout, accumulated inside the scan (one realization).
 
     :func:`~vntsmc_jax._rollout.drive` in its streaming mode, checkpointed in blocks of
     ``block`` samples (default :func:`~vntsmc_jax._rollout.block_size`); ``truncate``:
-    truncated-BPTT window (0: the exact gradient).
+    truncated-BPTT window (0: the exact gradient).  ``checkpoint=False`` keeps every
+    sample's residuals for the reverse pass instead of recomputing each block (memory
+    ``O(N)`` per realization; the same values and the same gradient up to the order of
+    the reverse's sums).
     """
     return drive(loop, gains, true_params, model_params, x0, disturbance_params,
-                 measurement_params, metrics=config, block=block, truncate=truncate).metrics
+                 measurement_params, metrics=config, block=block, checkpoint=checkpoint,
+                 truncate=truncate).metrics
 
 
 def batch_metrics(loop: ClosedLoop, gains, realizations: Realizations,
