@@ -192,3 +192,38 @@ def test_fixed_coordinates_and_bad_input(target):
         attack_target(SC, TRACKS, uncertainty_box(get_scenario("spacecraft")))
     held = target._replace(fixed=((target.box.index("payload"), 1.0),))
     assert held.apply_fixed(np.zeros(target.box.dim))[target.box.index("payload")] == 1.0
+
+
+def test_uncheckpointed_gradient_equals_the_checkpointed_one():
+    """The gradient program over ``z`` with the streaming scan not checkpointed
+    (``run_metrics(..., checkpoint=False)``, a variant ``benchmarks/attack_grad_variants.py``
+    times) computes the badness of the shipped program and its gradient; the shipped gradient matches central differences
+    along a disturbance and a parameter coordinate.  A short horizon (0.3 s), the tracking
+    NTSMC2 gains, where the badness is smooth at the point."""
+    import jax
+
+    g = TRACKS
+    tgt = attack_target(SC, g, uncertainty_box(SC, scale=0.25), horizon=0.3, settle_time=0.1)
+    s = attack._scale(tgt)
+    z0 = np.random.default_rng(5).uniform(-0.5, 0.5, tgt.box.dim)
+
+    def vg(**kw):
+        f = jax.jit(jax.value_and_grad(lambda z: attack._one(tgt, g, s, z, **kw)[0]))
+        b, grad = f(z0)
+        return float(b), np.asarray(grad)
+
+    b_ref, g_ref = vg()
+    b_fwd, _ = evaluate(tgt, g, z0[None])
+    assert b_ref == pytest.approx(float(b_fwd[0]), rel=1e-12)
+    assert np.all(np.isfinite(g_ref)) and np.max(np.abs(g_ref)) > 0
+    b, grad = vg(checkpoint=False)
+    assert b == pytest.approx(b_ref, rel=1e-12)
+    np.testing.assert_allclose(grad, g_ref, rtol=1e-10, atol=1e-12 * np.max(np.abs(g_ref)))
+    h = 1e-6
+    for name in ("sin.amp[0,0]", "k4"):
+        j = tgt.box.index(name)
+        zs = np.stack([z0, z0])
+        zs[0, j] += h
+        zs[1, j] -= h
+        f, _ = evaluate(tgt, g, zs)
+        assert g_ref[j] == pytest.approx((f[0] - f[1]) / (2 * h), rel=1e-5), name
