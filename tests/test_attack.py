@@ -197,9 +197,10 @@ def test_fixed_coordinates_and_bad_input(target):
 def test_uncheckpointed_gradient_equals_the_checkpointed_one():
     """The gradient program over ``z`` with the streaming scan not checkpointed
     (``run_metrics(..., checkpoint=False)``, a variant ``benchmarks/attack_grad_variants.py``
-    times) computes the badness of the shipped program and its gradient; the shipped gradient matches central differences
-    along a disturbance and a parameter coordinate.  A short horizon (0.3 s), the tracking
-    NTSMC2 gains, where the badness is smooth at the point."""
+    times) computes the badness of the shipped program and its gradient; the shipped
+    gradient matches central differences along a disturbance and a parameter coordinate.
+    A short horizon (0.3 s), the tracking NTSMC2 gains, where the badness is smooth at the
+    point."""
     import jax
 
     g = TRACKS
