@@ -194,6 +194,8 @@ def test_fixed_coordinates_and_bad_input(target):
     assert held.apply_fixed(np.zeros(target.box.dim))[target.box.index("payload")] == 1.0
 
 
+# Two more gradient programs (~35 s on 2 cores) for an option only the benchmark uses: slow.
+@pytest.mark.slow
 def test_uncheckpointed_gradient_equals_the_checkpointed_one():
     """The gradient program over ``z`` with the streaming scan not checkpointed
     (``run_metrics(..., checkpoint=False)``, a variant ``benchmarks/attack_grad_variants.py``
