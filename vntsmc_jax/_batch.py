@@ -66,11 +66,15 @@ def run_metrics(loop: ClosedLoop, gains, true_params, model_params, x0, disturba
 
 def batch_metrics(loop: ClosedLoop, gains, realizations: Realizations,
                   config: MetricsConfig = MetricsConfig(), block: int | None = None,
-                  truncate: int = 0) -> Metrics:
+                  truncate: int = 0, shared_gains: bool = False) -> Metrics:
     """Metrics of every realization: ``vmap`` of :func:`run_metrics`; leaves (B, ...).
 
     Pure and differentiable in ``gains`` (shared by the batch); ``jit`` it with
-    ``loop``, ``config`` and ``block`` static.  Build ``loop`` with :func:`study_loop`.
+    ``loop``, ``config``, ``block`` and ``shared_gains`` static.  ``shared_gains=True`` is
+    for forward-only use (studies, benchmarks): the same values (to rounding, which a
+    chaotic run amplifies), and a gain schedule evaluated once per sample for the whole
+    batch, not per realization; differentiate the default, whose reverse pass sums the
+    realizations' gains cotangents once, at the end.  Build ``loop`` with :func:`study_loop`.
 
     >>> import jax
     >>> from vntsmc_jax import get_scenario
@@ -98,7 +102,12 @@ def batch_metrics(loop: ClosedLoop, gains, realizations: Realizations,
     # realization then accumulates its own gains cotangent through the scan and the sum
     # over the batch happens once, at the end (with the shared gains as a vmap constant,
     # every sample of the backward scan reduces over the batch, and a sharded batch
-    # all-reduces across devices at every sample).
+    # all-reduces across devices at every sample).  A forward-only caller passes
+    # ``shared_gains=True``: the gains stay one vmap constant, so whatever depends on the
+    # gains alone (a time schedule's gains at each sample, their exponentials) is computed
+    # once per sample for the whole batch instead of once per realization.
+    if shared_gains:
+        return jax.vmap(lambda real: one(gains, real))(realizations)
     num = jax.tree.leaves(realizations)[0].shape[0]
     per_realization = jax.tree.map(lambda v: jnp.broadcast_to(v, (num,) + jnp.shape(v)), gains)
     return jax.vmap(one)(per_realization, realizations)

@@ -418,7 +418,7 @@ def run_benchmark(batches=D.batch, horizon: float = D.horizon, dtype: str = D.dt
 
     def forward(g, r):  # the Python body runs once per trace (= per compilation)
         traces["forward"] += 1
-        return batch_metrics(loop, g, r, config)
+        return batch_metrics(loop, g, r, config, shared_gains=True)
 
     fwd = jax.jit(forward)
 
@@ -431,12 +431,12 @@ def run_benchmark(batches=D.batch, horizon: float = D.horizon, dtype: str = D.dt
         return jnp.sum(w * jnp.sum(m.rms_error_settled, axis=-1)) / jnp.maximum(jnp.sum(w), 1.0)
 
     vg = jax.jit(jax.value_and_grad(loss))
-    study_fwd = jax.jit(lambda g, r: batch_metrics(study, g, r, config))
+    study_fwd = jax.jit(lambda g, r: batch_metrics(study, g, r, config, shared_gains=True))
     batch_loss = jax.jit(loss)
     if schedule_knots:  # every schedulable gain on K time knots over the settle time
         sg = _bench_schedule(g, int(schedule_knots), settle)
         sloop = study_loop(sc, sg, horizon=horizon)
-        sched_fwd = jax.jit(lambda g, r: batch_metrics(sloop, g, r, config))
+        sched_fwd = jax.jit(lambda g, r: batch_metrics(sloop, g, r, config, shared_gains=True))
     out = []
     for batch in batches:
         real, num_valid = shard_batch(cast(sample_realizations(unc, jax.random.key(1), batch, sc)))

@@ -25,6 +25,7 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 from typing import NamedTuple
 
@@ -305,7 +306,8 @@ def run_study(scenario, controllers: dict, uncertainty, *, num: int = D.realizat
     if done:
         say(f"resuming: {len(done)} finished part(s) in {store.dir}")
     key = jax.random.key(seed)
-    metrics_fn = jax.jit(vj.batch_metrics, static_argnums=(0, 3))
+    # forward only: a gain schedule is evaluated once per sample for the whole batch
+    metrics_fn = jax.jit(partial(vj.batch_metrics, shared_gains=True), static_argnums=(0, 3))
     bands_fn = jax.jit(_bands_of, static_argnums=0)
     out_metrics, out_summary, out_bands = {}, {}, {}
     for ci, (name, gains) in enumerate(controllers.items()):
