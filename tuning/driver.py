@@ -14,10 +14,10 @@
   (``method_seconds``, e.g. CMA-ES's linear algebra).  Compilation does not count: before
   the first query of each new ``(K, grad)`` shape the driver calls ``evaluator.compile(K,
   grad)`` and adds what it returns to ``compile_seconds``, and the time JAX spends
-  compiling during a validation (its first call of the validation program: ``jax.monitoring``
-  events, :func:`compile_seconds_here`) counts there too.  Validation does not count
-  either (``validation_seconds``, the rest of its seconds): it costs the same per validation whichever method runs,
-  and ``validate_every`` bounds how often it happens, so counting it would only penalize
+  compiling during a validation (its first call of the validation program:
+  ``jax.monitoring`` events, :func:`compile_seconds_here`) counts there too.  Validation
+  does not count either (``validation_seconds``, the rest of its seconds): it costs the
+  same per validation whichever method runs, and ``validate_every`` bounds how often it happens, so counting it would only penalize
   methods whose incumbent improves often.  A query is not started when less than half of
   it (the last query of the same ``(K, grad)`` shape, evaluation and ``tell``) fits in
   what is left, so a method overruns the budget by at most about half a query, whatever

@@ -38,8 +38,7 @@ from vntsmc_jax import (
     load_uncertainty,
 )
 from vntsmc_jax.io import atomic_write_text, read_config
-from vntsmc_jax.uncertainty import scale_uncertainty
-from vntsmc_jax.uncertainty import uncertainty_from_dict
+from vntsmc_jax.uncertainty import scale_uncertainty, uncertainty_from_dict
 
 from .baseline import continuation
 from .defaults import tuning_defaults
