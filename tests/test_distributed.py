@@ -3,7 +3,8 @@
 Two processes with one CPU device each must give the same ``metrics.npz`` as one process
 with two host devices (bit for bit: each device simulates the same rows) and (with
 ``-m slow``) as one process with one device (1e-12, identical divergence flags); a
-missing peer ends with a clear error; a tuning step's loss and gradient on a global batch equal one process's.
+missing peer ends with a clear error; a tuning step's loss and gradient on a global batch
+equal one process's.
 """
 
 from __future__ import annotations
