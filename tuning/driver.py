@@ -19,8 +19,8 @@
   does not count either (``validation_seconds``, the rest of its seconds): it costs the
   same per validation whichever method runs, and ``validate_every`` bounds how often it
   happens, so counting it would only penalize methods whose incumbent improves often.  A
-  query is not started when less than half of it (the last query of the same ``(K, grad)`` shape, evaluation and ``tell``) fits in
-  what is left, so a method overruns the budget by at most about half a query, whatever
+  query is not started when less than half of it (the last query of the same ``(K,
+  grad)`` shape, evaluation and ``tell``) fits in what is left, so a method overruns the budget by at most about half a query, whatever
   a query costs (a smoothed-gradient step costs ~20 forward candidates); a started query
   completes.
 * **best-by-validation**: the method's incumbent is validated when it has changed and at
