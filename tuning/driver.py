@@ -4,25 +4,24 @@
 :class:`~tuning.methods.Evaluator` and owns, the same way for every method:
 
 * **budget**: a count of evaluations (``budget_evals``, deterministic: the same command and
-  seed give the same result on any machine and under any load) and/or ``budget_seconds``
-  of search time.  ``budget_evals`` counts rollouts of the training batch: a forward
-  candidate costs 1, a candidate with its gradient costs ``grad_cost`` (default
-  :data:`GRAD_COST`, about what ``vntsmc bench`` measures as ``grad_over_forward``).  A
-  query is not started when less than half of it fits in what is left of either budget.
-  Seconds: the evaluator's ``losses`` /
-  ``value_and_grad`` calls (``eval_seconds``) plus the method's own ``ask``/``tell``
-  (``method_seconds``, e.g. CMA-ES's linear algebra).  Compilation does not count: before
-  the first query of each new ``(K, grad)`` shape the driver calls ``evaluator.compile(K,
-  grad)`` and adds what it returns to ``compile_seconds``, and the time JAX spends
-  compiling during a validation (its first call of the validation program:
-  ``jax.monitoring`` events, :func:`compile_seconds_here`) counts there too.  Validation
+  seed give the same result on any machine and under any load) and/or ``budget_seconds`` of
+  search time. ``budget_evals`` counts rollouts of the training batch: a forward candidate
+  costs 1, a candidate with its gradient costs ``grad_cost`` (default :data:`GRAD_COST`,
+  about what ``vntsmc bench`` measures as ``grad_over_forward``). A query is not started
+  when less than half of it fits in what is left of either budget. Seconds: the evaluator's
+  ``losses`` / ``value_and_grad`` calls (``eval_seconds``) plus the method's own
+  ``ask``/``tell`` (``method_seconds``, e.g. CMA-ES's linear algebra). Compilation does not
+  count: before the first query of each new ``(K, grad)`` shape the driver calls
+  ``evaluator.compile(K, grad)`` and adds what it returns to ``compile_seconds``, and the
+  time JAX spends compiling during a validation (its first call of the validation program:
+  ``jax.monitoring`` events, :func:`compile_seconds_here`) counts there too. Validation
   does not count either (``validation_seconds``, the rest of its seconds): it costs the
   same per validation whichever method runs, and ``validate_every`` bounds how often it
-  happens, so counting it would only penalize methods whose incumbent improves often.  A
-  query is not started when less than half of it (the last query of the same ``(K,
-  grad)`` shape, evaluation and ``tell``) fits in what is left, so a method overruns the budget by at most about half a query, whatever
-  a query costs (a smoothed-gradient step costs ~20 forward candidates); a started query
-  completes.
+  happens, so counting it would only penalize methods whose incumbent improves often. A
+  query is not started when less than half of it (the last query of the same ``(K, grad)``
+  shape, evaluation and ``tell``) fits in what is left, so a method overruns the budget by
+  at most about half a query, whatever a query costs (a smoothed-gradient step costs ~20
+  forward candidates); a started query completes.
 * **best-by-validation**: the method's incumbent is validated when it has changed and at
   least ``validate_every`` queries have passed since the last validation (queries, not
   seconds, so that a run is reproducible and can be resumed exactly), and once at the end;
