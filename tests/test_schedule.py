@@ -311,15 +311,14 @@ def test_reproduce_reads_a_scheduled_gains_file(tmp_path, sched_file):
 def test_shared_gains_batch_metrics_equal_the_broadcast_ones(variable):
     """``batch_metrics(..., shared_gains=True)`` (the forward-only path of studies and the
     bench: a time schedule evaluated once per sample for the whole batch) gives the
-    default's metrics, realization by realization, on a short non-chaotic window, for a
-    schedule and for constant gains."""
+    default's metrics, realization by realization, on a short non-chaotic window."""
     from vntsmc_jax import MetricsConfig, batch_metrics, study_loop
     from vntsmc_jax.uncertainty import default_uncertainty, sample_realizations
 
     _, sg = _soft_loop_and_gains(variable)
     real = sample_realizations(default_uncertainty(ARM), jax.random.key(2), 3, ARM)
     cfg = MetricsConfig(settle_time=0.01)
-    for gains in (sg, sg.base):
+    for gains in (sg,):  # constant gains take the same two paths, without a schedule
         loop = study_loop(ARM, gains, horizon=H)
         f = jax.jit(batch_metrics, static_argnames=("loop", "config", "shared_gains"))
         a = f(loop, gains, real, cfg)

@@ -1,5 +1,5 @@
 """``train_scale`` (``vntsmc tune --train-scale``): the training set's spreads times a factor,
-the other sets as they were."""
+the other sets as they were; the horizon check's windows."""
 
 import jax
 import numpy as np
@@ -41,3 +41,25 @@ def test_train_scale_draws_the_training_set_from_the_inflated_model_only():
 def test_a_bad_train_scale_is_refused_before_work(bad):
     with pytest.raises(ValueError, match="train_scale must be a finite number > 0"):
         setup(train=2, validate=2, test=2, stress=2, train_scale=bad)
+
+
+def test_horizon_check_before_is_the_training_loops_window(tmp_path):
+    """``horizon_check``'s ``before`` (from the evaluation loop's two windows) is the mean
+    tracking MSE of the training loop over ``[settle, T_train]``, computed directly."""
+    import json
+
+    from tuning.run import horizon_check
+    from vntsmc_jax import failures
+
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text(json.dumps({"train_horizon": 0.04, "validate_horizon": 0.08,
+                               "weights": {"settle_time": 0.01}}))
+    job = setup(config=cfg, train=2, validate=2, test=3, stress=2, seed=1)
+    gains = job["g0"]._replace(varsigma=job["g0"].varsigma * 20)
+    h = horizon_check(job, gains)
+    pb = job["problem"]
+    m = pb.metrics(gains, job["splits"].test, "train")  # the training loop, [0.01, 0.04]
+    ok = ~np.asarray(failures(m, pb.weights.lost_error).failed)
+    assert h["used"] == int(ok.sum()) >= 1
+    np.testing.assert_allclose(h["before"], np.asarray(m.mse_settled)[ok].mean(0), rtol=1e-9)
+    assert h["ratio"] == pytest.approx(np.asarray(h["after"]) / np.asarray(h["before"]))

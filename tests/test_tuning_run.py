@@ -45,7 +45,7 @@ def tiny_run(tmp_path_factory):
     cfg.write_text(json.dumps({"train_horizon": 0.05, "validate_horizon": 0.05,
                                "weights": {"settle_time": 0.0}}))
     s = run_tuning(config=cfg, train=2, validate=2, test=2, stress=2, method="random,cmaes",
-                   budget_seconds=4.0, out=out / "run", progress=False, figures=False,
+                   budget_evals=40, out=out / "run", progress=False, figures=False,
                    form="constant", final_attack_evals=0)  # the attack: tests/test_robust.py
     return out / "run", s
 

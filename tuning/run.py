@@ -36,6 +36,7 @@ from vntsmc_jax import (
     law_of,
     load_gains,
     load_uncertainty,
+    metrics_window,
 )
 from vntsmc_jax.io import atomic_write_text, read_config
 from vntsmc_jax.uncertainty import scale_uncertainty, uncertainty_from_dict
@@ -45,7 +46,7 @@ from .defaults import tuning_defaults
 from .driver import RESTART_SEED_STEP, RunResult, run_method
 from .evaluator import ProblemEvaluator
 from .methods import METHODS
-from .objective import Weights
+from .objective import Weights, metrics_config
 from .parameterization import parameterize, raw_from_json, raw_to_json, to_raw
 from .problem import GradientOptions, TuningProblem
 from .scores import metric_row
@@ -448,10 +449,17 @@ def horizon_check(job, gains, which: str = "test") -> dict:
     ``[T_train, T_validate]`` (``after``) of the realizations that did not fail, and
     ``ratio = after / before``: a controller tuned for the whole run keeps it near 1 or
     below (a time schedule that is constant after its last knot, say, is trained there).
+
+    Two runs of the evaluation loop (``T_validate``), whose first ``T_train`` seconds are
+    the training loop's samples: the one the test and stress sets are scored with (its
+    window ``[settle, T_validate]``: the same program) and one whose window starts at
+    ``T_train`` (``after``); ``before`` is the first window's sum of squared errors less
+    the second's, over its samples.  A realization that fails in either window is left out.
     """
     pb, sc, splits = job["problem"], job["scenario"], job["splits"]
-    th = pb.train_loop.num_steps * sc.sampling_period
-    vh = pb.eval_loop.num_steps * sc.sampling_period
+    dt = float(sc.sampling_period)
+    th = pb.train_loop.num_steps * dt
+    vh = pb.eval_loop.num_steps * dt
     out = {"train_horizon": th, "validate_horizon": vh,
            "settle_time": float(pb.weights.settle_time)}
     if not vh > th:
@@ -460,13 +468,18 @@ def horizon_check(job, gains, which: str = "test") -> dict:
                          weights=pb.weights._replace(settle_time=th), train_horizon=th,
                          validate_horizon=vh, measurement_noise=pb.measurement_noise)
     batch = getattr(splits, which)
-    m_before = pb.metrics(gains, batch, "train")  # the training loop: [settle, T_train]
-    m_after = late.metrics(gains, batch, "validate")
+    m_all = pb.metrics(gains, batch, "validate")  # [settle, T_validate]
+    m_after = late.metrics(gains, batch, "validate")  # [T_train, T_validate]
     ok = ~np.asarray(failures(m_after, pb.weights.lost_error).failed)
-    ok &= ~np.asarray(failures(m_before, pb.weights.lost_error).failed)
+    ok &= ~np.asarray(failures(m_all, pb.weights.lost_error).failed)
     if not ok.any():
         return {**out, "before": None, "after": None, "ratio": None, "used": 0}
-    before = np.asarray(m_before.mse_settled)[ok].mean(0)
+    N = pb.eval_loop.num_steps
+    k_settle = metrics_window(N, dt, None, metrics_config(pb.weights)).late_from
+    k_train = metrics_window(N, dt, None, metrics_config(late.weights)).late_from
+    sum_all = np.asarray(m_all.mse_settled)[ok] * (N - k_settle)
+    sum_after = np.asarray(m_after.mse_settled)[ok] * (N - k_train)
+    before = ((sum_all - sum_after) / (k_train - k_settle)).mean(0)
     after = np.asarray(m_after.mse_settled)[ok].mean(0)
     ratio = np.where(before > 0, after / np.where(before > 0, before, 1.0), np.inf)
     return {**out, "before": before.tolist(), "after": after.tolist(), "ratio": ratio.tolist(),
