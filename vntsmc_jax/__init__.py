@@ -55,7 +55,7 @@ from ._metrics import Failures as Failures  # noqa: E402
 from ._metrics import Metrics as Metrics  # noqa: E402
 from ._metrics import failures as failures  # noqa: E402
 from ._metrics import MetricsConfig as MetricsConfig  # noqa: E402
-from ._metrics import window as metrics_window  # noqa: E402
+from ._metrics import window as metrics_window  # noqa: E402, F401 (public name)
 from ._plant import Mechanical as Mechanical  # noqa: E402
 from ._plant import Plant as Plant  # noqa: E402
 from ._plant import PlantState as PlantState  # noqa: E402
