@@ -220,23 +220,31 @@ def score(pb, gains, splits: Splits, sets=("validate", "test", "stress")) -> dic
     return out
 
 
-def check_inputs(controller, train, validate, test, stress, stress_factor=STRESS_FACTOR, *,
-                 name: Callable[[str], str] = _plain) -> None:
-    """Raise ValueError for a job's controller, set sizes or stress factor out of range;
-    ``name(option)`` is how the message names the option (the CLI passes its flags)."""
+def _check_factor(value, option: str, name: Callable[[str], str], *, zero: bool) -> None:
+    """Raise ValueError unless ``value`` is a finite number > 0 (``>= 0`` with ``zero``)."""
     try:
-        ok = math.isfinite(float(stress_factor)) and float(stress_factor) >= 0
+        v = float(value)
+        ok = math.isfinite(v) and (v >= 0 if zero else v > 0)
     except (TypeError, ValueError):
         ok = False
     if not ok:
-        raise ValueError(f"{name('stress_factor')} must be a finite number >= 0, "
-                         f"got {stress_factor!r}")
+        raise ValueError(f"{name(option)} must be a finite number {'>=' if zero else '>'} 0, "
+                         f"got {value!r}")
+
+
+def check_inputs(controller, train, validate, test, stress, stress_factor=STRESS_FACTOR, *,
+                 name: Callable[[str], str] = _plain, train_scale=1.0) -> None:
+    """Raise ValueError for a job's controller, set sizes, stress factor or training scale
+    out of range; ``name(option)`` is how the message names the option (the CLI passes its
+    flags)."""
+    _check_factor(stress_factor, "stress_factor", name, zero=True)
     if controller not in ("avntsmc", "ntsmc"):
         raise ValueError(f"{name('controller')} must be avntsmc or ntsmc, got {controller!r}")
     for option, v in (("train", train), ("validate", validate), ("test", test),
                       ("stress", stress)):
         if int(v) < 1:
             raise ValueError(f"{name(option)} must be >= 1, got {v}")
+    _check_factor(train_scale, "train_scale", name, zero=False)
 
 
 def check_budget(budget_evals, budget_seconds, *, name: Callable[[str], str] = _plain) -> None:
@@ -275,14 +283,8 @@ def setup(*, config=None, controller="avntsmc", init="paper", train=SPLIT_SIZES.
     (:class:`~tuning.evaluator.ProblemEvaluator`; ``None``: one device).
     """
     cfg = load_config(config)
-    check_inputs(controller, train, validate, test, stress, stress_factor, name=name)
-    try:
-        ts_ok = math.isfinite(float(train_scale)) and float(train_scale) > 0
-    except (TypeError, ValueError):
-        ts_ok = False
-    if not ts_ok:
-        raise ValueError(f"{name('train_scale')} must be a finite number > 0, "
-                         f"got {train_scale!r}")
+    check_inputs(controller, train, validate, test, stress, stress_factor, name=name,
+                 train_scale=train_scale)
     sc = get_scenario(plant)
     if init == "paper":
         g0 = sc.gains[sc.preset(controller)]
