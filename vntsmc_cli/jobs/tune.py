@@ -144,8 +144,9 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
     ς = 0.001 loop chatters and its gradient overflows), the start of the first stage;
     (1) each method (``"auto"``: :data:`~tuning.run.AUTO_METHODS`, on a schedule
     :data:`~tuning.run.AUTO_SCHEDULE_METHODS`; the schedule stage's are ``schedule_method``
-    when given) searches for its share of the budget through the one batched evaluator, decisions on the validation set only; (2) every method's best
-    gains and the scenario's presets are scored once on the test and stress sets.
+    when given) searches for its share of the budget through the one batched evaluator,
+    decisions on the validation set only; (2) every method's best gains and the
+    scenario's presets are scored once on the test and stress sets.
 
     Budget: ``budget_evals`` evaluation units for the whole job (default
     :data:`~.specs.DEFAULT_BUDGET_EVALS`; deterministic, so the same command and seed give the same
