@@ -59,6 +59,26 @@ def test_realization_depends_on_key_and_index_alone():
         sample_realizations(u, jax.random.key(5), 4, SC, start=-1)
 
 
+def test_blocked_draws_equal_draws_of_the_size_asked_for(monkeypatch):
+    """Eager draws are made in blocks (a few batch sizes, so a few compiles) and cut: the
+    rows are those of a draw of exactly the size asked for, bit for bit, including the
+    stress model's and a draw that ends at the last index (drawn as asked for)."""
+    from vntsmc_jax.uncertainty import _sampling, scale_uncertainty
+
+    u = default_uncertainty(SC)
+    cases = [(u, 3, 0), (u, 3, 6), (scale_uncertainty(u, 1.5), 3, 2),
+             (u, 3, _sampling.MAX_INDEX - 3)]  # one size: one more set of compiles
+    blocked = [sample_realizations(v, jax.random.key(9), n, SC, start=s) for v, n, s in cases]
+    assert _sampling._block(0, 3) == _sampling.MIN_BLOCK and _sampling._block(0, 100) == 128
+    assert _sampling._block(_sampling.MAX_INDEX - 3, 3) == 3
+    monkeypatch.setattr(_sampling, "_block", lambda start, num: num)
+    for (v, n, s), b in zip(cases, blocked, strict=True):
+        exact = sample_realizations(v, jax.random.key(9), n, SC, start=s)
+        for x, y in zip(_leaves(b), _leaves(exact), strict=True):
+            assert x.shape == y.shape and x.shape[0] == n
+            np.testing.assert_array_equal(x, y)
+
+
 def test_multiplicative_spreads_stay_in_their_support():
     u = Uncertainty(true_params=(ParamSpread("k4", 0.2), ParamSpread("k1", 0.1, "normal")),
                     x1_spread=(0.1, 0.3))

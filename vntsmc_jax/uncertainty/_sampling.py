@@ -20,6 +20,7 @@ True
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -238,8 +239,29 @@ def sample_realizations(uncertainty: Uncertainty, key: Array, num: int, scenario
     num = int(num)
     if num < 1:
         raise UncertaintyError(f"number of realizations must be >= 1, got {num}")
-    keys = realization_keys(key, num, int(start))
-    return jax.vmap(lambda k: _one(uncertainty, scenario, k))(keys)
+    start = int(start)
+    size = num if isinstance(key, jax.core.Tracer) else _block(start, num)
+    keys = realization_keys(key, size, start)
+    rows = jax.vmap(lambda k: _one(uncertainty, scenario, k))(keys)
+    return rows if size == num else _head(rows, num)
+
+
+#: Eager draws are made in blocks of at least this many rows, rounded up to a power of
+#: two, and cut to the rows asked for: called eagerly, every operation compiles a program
+#: for its batch size (about a hundred programs, seconds, per new size), and rows do not
+#: depend on the batch they are drawn in (module docs), so a handful of sizes serve every
+#: call.  Under ``jit`` the rows asked for are drawn as they are.
+MIN_BLOCK = 64
+
+
+def _block(start: int, num: int) -> int:
+    size = max(MIN_BLOCK, 1 << (num - 1).bit_length())
+    return size if start + size <= MAX_INDEX else num
+
+
+@partial(jax.jit, static_argnums=1)
+def _head(rows, num: int):
+    return jax.tree_util.tree_map(lambda x: x[:num], rows)
 
 
 def nominal_realizations(scenario, num: int = 1) -> Realizations:
