@@ -39,3 +39,50 @@ def test_nominal_figure_labels_the_initial_gains(tmp_path, monkeypatch, plant, i
     write_figures(tmp_path, nominal_before=run, nominal_after=run, bands=bands, scenario=sc,
                   initial=initial_label(plant, init))
     assert legends["nominal_before_after.png"] == {label, "tuned"}
+
+
+def test_the_figures_runs_share_one_program_and_match_separate_runs():
+    """The figures' one recorded program (the nominal arm as row 0 of the test arms, the
+    constant initial gains as the tuned schedule with zero weights) gives the runs that
+    separate loops give: the nominal arm without noise, the bands every 20th sample."""
+    from types import SimpleNamespace
+
+    import jax
+    import jax.numpy as jnp
+
+    from tuning.problem import take
+    from tuning.scores import trajectories
+    from vntsmc_cli.jobs.tune import _figure_parts, _figure_run, _record_pair
+    from vntsmc_jax import sample_realizations, scheduled_gains, study_loop
+    from vntsmc_jax.uncertainty import default_uncertainty, nominal_realizations
+
+    sc = get_scenario("arm")
+    unc = default_uncertainty(sc)
+    steps, h = 200, 200 * sc.sampling_period
+    g0 = sc.gains[sc.preset("avntsmc")]
+    g0 = g0._replace(varsigma=g0.varsigma * 50.0)
+    tuned = scheduled_gains(g0, np.linspace(0.0, h, 4))
+    tuned = type(tuned)(tuned.base, {k: 0.3 * jnp.cos(jnp.arange(w.size).reshape(w.shape))
+                                     for k, w in tuned.weights.items()}, tuned.schedule)
+    test = sample_realizations(unc, jax.random.key(5), 3, sc)
+    job = {"scenario": sc, "g0": g0, "uncertainty": unc,
+           "problem": SimpleNamespace(eval_loop=SimpleNamespace(num_steps=steps)),
+           "splits": SimpleNamespace(test=test)}
+    fn, *args = _figure_run(job, tuned)
+    assert fn is _record_pair  # the two gains in one program
+    runs = _figure_parts(fn(*args))
+    nom = take(nominal_realizations(sc, 1), 0)
+    nargs = (nom.true_params, nom.model_params, nom.x0, nom.disturbance_params)
+    # the lifted constant gains' nominal run against the constant law's own loop, without
+    # noise; the tuned schedule's bands against a loop that records every 20th sample
+    alone = study_loop(sc, g0, horizon=h)(g0, *nargs)
+    got = runs["nominal_before"]
+    assert got.e.shape == alone.e.shape == (steps, sc.n)
+    np.testing.assert_allclose(got.e, alone.e, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(got.u, alone.u, rtol=1e-9, atol=1e-9)
+    assert not np.allclose(runs["nominal_after"].u, alone.u)  # the other gains' run
+    bloop = study_loop(sc, tuned, horizon=h, measurement_noise=True, record_every=20)
+    t, e = runs["bands_after"]
+    ref = trajectories(bloop, tuned, test)
+    np.testing.assert_allclose(t, ref.t[0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(e, ref.e, rtol=1e-9, atol=1e-12)

@@ -47,11 +47,13 @@ def schedule_curves(gains: ScheduledGains, tau) -> dict[str, np.ndarray]:
     n = int(np.shape(gains.base.lam)[0])
     per_dof = gains.schedule.variable == "error"
 
-    def at(t):
-        g = gains_at(gains, jnp.full((n,), t) if per_dof else t)
-        return {k: getattr(g, k) for k in gains.schedule.fields}
+    def curves(gains, tau):  # one program (eager, it would be a hundred small ones)
+        def at(t):
+            g = gains_at(gains, jnp.full((n,), t) if per_dof else t)
+            return {k: getattr(g, k) for k in gains.schedule.fields}
+        return jax.vmap(at)(tau)
 
-    return {k: np.asarray(v) for k, v in jax.vmap(at)(tau).items()}
+    return {k: np.asarray(v) for k, v in jax.jit(curves)(gains, tau).items()}
 
 
 def _axis(gains: ScheduledGains, horizon: float | None) -> tuple[np.ndarray, str]:

@@ -38,7 +38,7 @@ from tuning.run import (
     widen,
 )
 from tuning.scores import trajectories
-from vntsmc_jax import program_key, save_gains, study_loop
+from vntsmc_jax import ScheduledGains, is_scheduled, program_key, save_gains, study_loop
 from vntsmc_jax.io import atomic_write_text, dumps
 from vntsmc_jax.uncertainty import nominal_realizations
 
@@ -110,6 +110,9 @@ class _Phases:
         """``fn(*args)`` inside phase ``name`` (for a thread of :func:`_concurrently`)."""
         with self(name):
             return fn(*args)
+
+
+_FIRST = {"figures": 0, "final_attack": 1, "horizon_check": 2}
 
 
 def _concurrently(phases: _Phases, tasks: dict) -> dict:
@@ -287,8 +290,9 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
         tasks["final_attack"] = ("final_attack", robust_report.final_check, spec, best_job,
                                  best_gains)
     if draw:
-        tasks.update({f"figure:{k}": ("figures", *run)
-                      for k, run in _figure_runs(best_job, best_gains).items()})
+        tasks["figures"] = ("figures", *_figure_run(best_job, best_gains))
+    # the longest first (two threads on two cores), the presets' order kept
+    tasks = dict(sorted(tasks.items(), key=lambda kv: _FIRST.get(kv[1][0], len(_FIRST))))
     with phases("after_search"):
         done = _concurrently(phases, tasks)
     presets = {k: done[k] for k in tasks if tasks[k][0] == "presets"}
@@ -301,11 +305,11 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
             plot_progress(out / "progress.png", {k: r.history for k, r in results.items()},
                           title=f"{plant} {kind}: best validation objective vs search",
                           x="evaluations" if budget_evals is not None else "seconds")
-            bands = {lab: (jax.device_get(trj.t[0]), jax.device_get(trj.e))
-                     for lab, trj in (("initial gains", done["figure:bands_before"]),
-                                      ("tuned", done["figure:bands_after"]))}
-            write_figures(out, nominal_before=done["figure:nominal_before"],
-                          nominal_after=done["figure:nominal_after"], bands=bands,
+            runs = _figure_parts(done["figures"])
+            write_figures(out, nominal_before=runs["nominal_before"],
+                          nominal_after=runs["nominal_after"],
+                          bands={"initial gains": runs["bands_before"],
+                                 "tuned": runs["bands_after"]},
                           scenario=sc, initial=initial_label(plant, init))
             if best_job["par"].scheduled:
                 pb = best_job["problem"]
@@ -498,24 +502,74 @@ def _file_label(name: str) -> str:
     return name.replace(":", "_")
 
 
-def _figure_runs(job, tuned) -> dict:
-    """The simulations behind the before/after figures, as ``{name: (fn, *args)}`` tasks for
-    :func:`_concurrently`: the nominal arm under the initial and the tuned gains, and 32 test
-    arms under each (every 20th sample, for the bands)."""
+def _figure_run(job, tuned) -> tuple:
+    """The simulations behind the before/after figures, as ``(fn, *args)``: the nominal arm
+    and 32 test arms (every 20th sample kept for the bands) under the initial and the
+    tuned gains; ``fn(*args)`` returns the two recorded batches.
+
+    Few programs: the nominal arm joins the test arms' batch (its disturbance padded with
+    zero-amplitude harmonics, its measurement noise zero: the same run), and the initial
+    gains, when constant and the tuned ones a schedule of the same law, run as that schedule
+    with zero weights (the same gains at every instant), so both gains share one recorded
+    loop: one program where there were four."""
     sc, pb, splits = job["scenario"], job["problem"], job["splits"]
-    g0 = job["g0"]
+    g0 = _as_schedule_of(job["g0"], tuned)
     vh = pb.eval_loop.num_steps * sc.sampling_period
-    nloop = study_loop(sc, g0, horizon=vh)
-    own = program_key(tuned) != program_key(g0)  # another law or schedule: another loop
-    tloop = study_loop(sc, tuned, horizon=vh) if own else nloop
-    nom = take(nominal_realizations(sc, 1), 0)
-    args = (nom.true_params, nom.model_params, nom.x0, nom.disturbance_params)
     noise = job["uncertainty"].has_measurement_noise
-    bloop = study_loop(sc, g0, horizon=vh, measurement_noise=noise, record_every=20)
-    tbloop = (study_loop(sc, tuned, horizon=vh, measurement_noise=noise, record_every=20)
-              if own else bloop)
     B = jax.tree_util.tree_leaves(splits.test)[0].shape[0]
     sub = take(splits.test, jnp.arange(min(B, 32)))
-    return {"nominal_before": (nloop, g0, *args), "nominal_after": (tloop, tuned, *args),
-            "bands_before": (trajectories, bloop, g0, sub),
-            "bands_after": (trajectories, tbloop, tuned, sub)}
+    batch = _with_nominal(take(nominal_realizations(sc, 1), 0), sub)
+    loops = {key: study_loop(sc, g, horizon=vh, measurement_noise=noise)
+             for key, g in ((program_key(g0), g0), (program_key(tuned), tuned))}
+    if len(loops) == 1:
+        both = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), g0, tuned)
+        return (_record_pair, next(iter(loops.values())), both, batch)
+    return (_record_each, loops[program_key(g0)], g0, loops[program_key(tuned)], tuned, batch)
+
+
+def _as_schedule_of(g0, tuned):
+    """Constant ``g0`` as ``tuned``'s schedule with zero weights (``g0 · e⁰ = g0`` exactly),
+    where that is the same law; else ``g0``."""
+    if not is_scheduled(tuned) or is_scheduled(g0):
+        return g0
+    lifted = ScheduledGains(
+        jax.tree_util.tree_map(lambda a, b: jnp.asarray(a, jnp.asarray(b).dtype),
+                               g0, tuned.base),
+        {k: jnp.zeros_like(w) for k, w in tuned.weights.items()}, tuned.schedule)
+    same = (program_key(lifted) == program_key(tuned) and
+            jax.tree_util.tree_structure(lifted) == jax.tree_util.tree_structure(tuned))
+    return lifted if same else g0
+
+
+def _with_nominal(nominal, batch):
+    """``nominal`` (one realization) as row 0 before ``batch``: leaves it lacks room for
+    (its disturbance's empty harmonic axis) are padded with zeros (zero amplitude)."""
+    def join(a, b):
+        a = jnp.asarray(a) if not jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key) else a
+        if a.shape != b.shape[1:]:
+            a = jnp.pad(a, [(0, t - s) for s, t in zip(a.shape, b.shape[1:], strict=True)])
+        return jnp.concatenate([a[None], b])
+    return jax.tree_util.tree_map(join, nominal, batch)
+
+
+def _record_pair(loop, both, batch):
+    """Recorded runs of ``batch`` under the two stacked gains ``both``, in one program."""
+    run = jax.vmap(lambda g: jax.vmap(lambda r: loop.rollout(
+        g, r.true_params, r.model_params, r.x0, r.disturbance_params,
+        r.measurement_params))(batch))
+    trj = jax.jit(run)(both)
+    return [jax.tree_util.tree_map(lambda x, i=i: x[i], trj) for i in range(2)]
+
+
+def _record_each(loop0, g0, loop1, g1, batch):
+    return [trajectories(loop0, g0, batch), trajectories(loop1, g1, batch)]
+
+
+def _figure_parts(runs, every: int = 20):
+    """``{name: trajectory}`` of the write_figures' arguments from the two recorded runs."""
+    out = {}
+    for trj, when in zip(runs, ("before", "after"), strict=True):
+        out[f"nominal_{when}"] = jax.tree_util.tree_map(lambda x: x[0], trj)
+        out[f"bands_{when}"] = (jax.device_get(trj.t[0, ::every]),
+                                jax.device_get(trj.e[1:, ::every]))
+    return out
