@@ -44,9 +44,10 @@ def configure_jax(*, compilation_cache: bool = True) -> Path | None:
         except OSError:
             return None  # a read-only home: run without the cache
         jax.config.update("jax_compilation_cache_dir", str(path))
-        # Cache every program that took noticeable time to compile (the default 1 s
-        # threshold would skip the small evaluators of the tuner).
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+        # Cache every program: the default 1 s threshold would skip the tuner's small
+        # evaluators, and the hundred eager operations of drawing realizations compile in
+        # a few hundredths of a second each, seconds together, on every warm start.
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
 
