@@ -6,6 +6,11 @@ saturates, and why the straight-through surrogate is not the default), and
 ``(K, grad)`` shape is traced once whatever the points.
 """
 
+import os
+import subprocess
+import sys
+import textwrap
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -129,3 +134,38 @@ def test_default_gradient_is_exact_where_the_torque_saturates(saturated_problem)
     err = [abs(float(np.asarray(g_st[r["name"]])[tuple(r["index"])]) - r["finite_difference"])
            / abs(r["finite_difference"]) for r in big]
     assert max(err) > 0.1
+
+
+def test_evaluation_split_over_two_devices_is_bit_identical():
+    """``TuningProblem(devices=...)`` runs each evaluation call's realizations on two host
+    devices (``shard_map``): every metric equals the one-device program's bit for bit, an
+    uneven chunk runs on one device, and the objective is the same number."""
+    code = textwrap.dedent("""
+        import jax, jax.numpy as jnp, numpy as np
+        from tuning.objective import Weights
+        from tuning.parameterization import parameterize
+        from tuning.problem import TuningProblem
+        from vntsmc_jax import default_uncertainty, get_scenario, sample_realizations
+        assert len(jax.devices()) == 2
+        sc = get_scenario("arm")
+        g = sc.gains["AVNTSMC"]._replace(varsigma=jnp.full(2, 0.05))
+        unc = default_uncertainty(sc)
+        tr = sample_realizations(unc, jax.random.key(0), 2, sc)
+        va = sample_realizations(unc, jax.random.key(1), 6, sc)
+        kw = dict(weights=Weights(settle_time=0.01), train_horizon=0.04,
+                  validate_horizon=0.06, chunk=4)
+        one = TuningProblem(sc, parameterize(g), tr, va, **kw)
+        two = TuningProblem(sc, parameterize(g), tr, va, devices=jax.devices(), **kw)
+        assert two.devices == tuple(jax.devices()) and one.devices == ()
+        for batch in (va, sample_realizations(unc, jax.random.key(2), 3, sc)):
+            a, b = one.metrics(g, batch), two.metrics(g, batch)
+            for x, y in zip(a, b):
+                assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
+        assert one.objective(g)[0] == two.objective(g)[0]
+        print("OK")
+    """)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1")
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0 and "OK" in res.stdout, res.stderr[-3000:]

@@ -179,6 +179,11 @@ class TuningProblem:
             :func:`~tuning.defaults.tuning_defaults`, the arm's 2 s and 4 s).
         gradient: :class:`GradientOptions`.
         chunk: realizations per forward evaluation call (bounded memory).
+        devices: split each forward evaluation call's realizations over these local
+            devices (``shard_map``: each device runs the same per-realization program on
+            its share, and the objective is reduced from the gathered per-realization
+            metrics as on one device).  ``None`` (default) or one device: one device runs
+            it; a chunk that does not split evenly runs on one device.
         measurement_noise: give the loops the measurement stage
             (``uncertainty.has_measurement_noise``), as :func:`~vntsmc_jax.study_loop` does.
         export_cache: where the evaluator's compiled programs are kept as exported
@@ -191,7 +196,7 @@ class TuningProblem:
                  validate: Realizations, *, weights: Weights = Weights(),
                  train_horizon: float | None = None, validate_horizon: float | None = None,
                  gradient: GradientOptions = GradientOptions(), chunk: int = 64,
-                 measurement_noise: bool = False, export_cache=None):
+                 measurement_noise: bool = False, export_cache=None, devices=None):
         th, vh, _ = tuning_defaults(scenario)
         train_horizon = th if train_horizon is None else train_horizon
         validate_horizon = vh if validate_horizon is None else validate_horizon
@@ -219,6 +224,19 @@ class TuningProblem:
         self.chunk = int(chunk)
         self._vg = jax.jit(self._value_and_grad)
         self._fwd = jax.jit(self._forward, static_argnums=(2,))
+        #: the local devices a forward evaluation call is split over (``()``: one)
+        self.devices = tuple(devices) if devices is not None and len(devices) > 1 else ()
+        self._fwd_split = None
+        if self.devices:
+            mesh = jax.sharding.Mesh(np.asarray(self.devices), ("realizations",))
+            P = jax.sharding.PartitionSpec
+
+            def split(gains, batch, which):
+                return jax.shard_map(lambda g, b: self._forward(g, b, which), mesh=mesh,
+                                     in_specs=(P(), P("realizations")),
+                                     out_specs=P("realizations"), check_vma=False)(gains, batch)
+
+            self._fwd_split = jax.jit(split, static_argnums=(2,))
         self._many = jax.jit(self._train_losses)
 
     # -- training ----------------------------------------------------------------------------
@@ -355,7 +373,9 @@ class TuningProblem:
         out = []
         for i in range(0, B, c):
             idx = np.arange(i, i + c) % B  # pad the last chunk by wrapping: fixed shapes
-            m = self._fwd(gains, take(batch, idx), which)
+            fwd = (self._fwd_split if self._fwd_split is not None
+                   and c % len(self.devices) == 0 else self._fwd)
+            m = fwd(gains, take(batch, idx), which)
             keep = min(c, B - i)
             out.append(jax.tree_util.tree_map(lambda v, k=keep: np.asarray(v)[:k], m))
         return Metrics(*(np.concatenate(x) for x in zip(*out, strict=True)))

@@ -280,7 +280,9 @@ def setup(*, config=None, controller="avntsmc", init="paper", train=SPLIT_SIZES.
     test and stress are drawn as documented whatever it is.
     ``name(option)``: how errors name an option (:func:`check_inputs`).
     ``candidate_devices``: spread each forward query's candidates over these devices
-    (:class:`~tuning.evaluator.ProblemEvaluator`; ``None``: one device).
+    (:class:`~tuning.evaluator.ProblemEvaluator`; ``None``: one device), and each
+    validation, test or stress evaluation's realizations
+    (:class:`~tuning.problem.TuningProblem` ``devices``).
     """
     cfg = load_config(config)
     check_inputs(controller, train, validate, test, stress, stress_factor, name=name,
@@ -315,7 +317,7 @@ def setup(*, config=None, controller="avntsmc", init="paper", train=SPLIT_SIZES.
                          global_train=distributed)
     pb = TuningProblem(sc, par, splits.train, splits.validate, weights=weights,
                        gradient=gopts, measurement_noise=unc.has_measurement_noise,
-                       train_horizon=th, validate_horizon=vh)
+                       train_horizon=th, validate_horizon=vh, devices=candidate_devices)
     return {"cfg": cfg, "scenario": sc, "g0": g0, "par": par, "splits": splits, "problem": pb,
             "evaluator": ProblemEvaluator(pb, devices=candidate_devices),
             "uncertainty": unc}
@@ -468,7 +470,8 @@ def horizon_check(job, gains, which: str = "test") -> dict:
         return {**out, "before": None, "after": None, "ratio": None}
     late = TuningProblem(sc, job["par"], splits.train, splits.validate,
                          weights=pb.weights._replace(settle_time=th), train_horizon=th,
-                         validate_horizon=vh, measurement_noise=pb.measurement_noise)
+                         validate_horizon=vh, measurement_noise=pb.measurement_noise,
+                         devices=pb.devices or None)
     batch = getattr(splits, which)
     m_all = pb.metrics(gains, batch, "validate")  # [settle, T_validate]
     m_after = late.metrics(gains, batch, "validate")  # [T_train, T_validate]
