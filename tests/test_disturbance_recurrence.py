@@ -203,6 +203,8 @@ def test_gradients_through_the_rotation():
         np.testing.assert_allclose(a, b, rtol=1e-7, atol=1e-12 * np.abs(b).max(), err_msg=field)
 
 
+@pytest.mark.slow  # the default run's time on a fresh machine: the float32 loop's
+# rotation is checked against the direct disturbance over 4 s above
 def test_float32_loop_and_no_harmonics():
     g = jax.tree.map(lambda v: jnp.asarray(v, jnp.float32), SC.gains["AVNTSMC"])
     r = jax.tree.map(lambda v: v.astype(jnp.float32)

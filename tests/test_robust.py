@@ -157,6 +157,8 @@ def test_robust_flags_reach_the_job_spec():
     assert options(replace(sp, robust_scale=None)).scale == sp.stress_factor
 
 
+@pytest.mark.slow  # the default run's time on a fresh machine: the rounds are run and
+# checked by the clean-attack tests above
 def test_robust_job_writes_the_rounds(tmp_path):
     """``vntsmc tune --robust``'s job on a tiny constant-gain problem: the rounds, their
     attacks and the final attack in ``summary.json`` and ``report.md``."""

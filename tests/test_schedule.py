@@ -296,6 +296,8 @@ def test_study_reads_a_scheduled_gains_file(tmp_path, sched_file):
     assert summary["controllers"]["sched"]["realizations"] == 4
 
 
+@pytest.mark.slow  # the default run's time on a fresh machine: study's reading of the file is
+# tested above
 def test_reproduce_reads_a_scheduled_gains_file(tmp_path, sched_file):
     from vntsmc_cli import main
 

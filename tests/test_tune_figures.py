@@ -41,6 +41,8 @@ def test_nominal_figure_labels_the_initial_gains(tmp_path, monkeypatch, plant, i
     assert legends["nominal_before_after.png"] == {label, "tuned"}
 
 
+@pytest.mark.slow  # the default run's time on a fresh machine: every tune test writes the
+# figures through this program
 def test_the_figures_runs_share_one_program_and_match_separate_runs():
     """The figures' one recorded program (the nominal arm as row 0 of the test arms, the
     constant initial gains as the tuned schedule with zero weights) gives the runs that

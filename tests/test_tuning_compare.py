@@ -46,6 +46,8 @@ def test_portfolio_row_keeps_the_lowest_validation_member_and_sums_costs():
     assert portfolio_row(nan_rows, res)[0]["chosen"] == "cmaes"  # NaN is never chosen
 
 
+@pytest.mark.slow  # the default run's time on a fresh machine: an evaluation-budget compare
+# runs below
 def test_compare_writes_the_documented_keys(tmp_path):
     cfg = tmp_path / "tiny.json"
     cfg.write_text(json.dumps({"train_horizon": 0.05, "validate_horizon": 0.05,

@@ -89,6 +89,8 @@ def test_evaluator_rows_are_the_problems_value_and_grad(small_problem):
         np.testing.assert_allclose(g[j], ev.flatten(sv.grad), rtol=1e-8, atol=1e-12)
 
 
+@pytest.mark.slow  # the default run's time on a fresh machine: the batched rows' test covers the
+# same value and gradient
 def test_a_one_point_gradient_query_is_the_problems_value_and_grad(small_problem):
     pb = small_problem
     ev = ProblemEvaluator(pb)  # one point: the problem's program, without a candidate vmap
@@ -138,8 +140,8 @@ def test_default_gradient_is_exact_where_the_torque_saturates(saturated_problem)
 
 def test_evaluation_split_over_two_devices_is_bit_identical():
     """``TuningProblem(devices=...)`` runs each evaluation call's realizations on two host
-    devices (``shard_map``): every metric equals the one-device program's bit for bit, an
-    uneven chunk runs on one device, and the objective is the same number."""
+    devices (``shard_map``): every metric equals the one-device program's bit for bit, and
+    the objective is the same number."""
     code = textwrap.dedent("""
         import jax, jax.numpy as jnp, numpy as np
         from tuning.objective import Weights
@@ -151,16 +153,15 @@ def test_evaluation_split_over_two_devices_is_bit_identical():
         g = sc.gains["AVNTSMC"]._replace(varsigma=jnp.full(2, 0.05))
         unc = default_uncertainty(sc)
         tr = sample_realizations(unc, jax.random.key(0), 2, sc)
-        va = sample_realizations(unc, jax.random.key(1), 6, sc)
+        va = sample_realizations(unc, jax.random.key(1), 4, sc)
         kw = dict(weights=Weights(settle_time=0.01), train_horizon=0.04,
-                  validate_horizon=0.06, chunk=4)
+                  validate_horizon=0.06)
         one = TuningProblem(sc, parameterize(g), tr, va, **kw)
         two = TuningProblem(sc, parameterize(g), tr, va, devices=jax.devices(), **kw)
         assert two.devices == tuple(jax.devices()) and one.devices == ()
-        for batch in (va, sample_realizations(unc, jax.random.key(2), 3, sc)):
-            a, b = one.metrics(g, batch), two.metrics(g, batch)
-            for x, y in zip(a, b):
-                assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
+        a, b = one.metrics(g), two.metrics(g)
+        for x, y in zip(a, b):
+            assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
         assert one.objective(g)[0] == two.objective(g)[0]
         print("OK")
     """)

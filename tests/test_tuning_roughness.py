@@ -96,6 +96,8 @@ def _rough_point(par):
     return raw, expect
 
 
+@pytest.mark.slow  # the default run's time on a fresh machine: the penalty itself is checked
+# against NumPy and finite differences above
 def test_problem_objectives_add_the_penalty(problems):
     par, plain, rough = problems
     raw, expect = _rough_point(par)

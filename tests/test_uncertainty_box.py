@@ -47,7 +47,8 @@ def _assert_rows_equal(sampled, mapped, *, rtol=1e-14):
                                    err_msg=str(path))
 
 
-@pytest.mark.parametrize("scenario", [ARM, SPACECRAFT], ids=["arm", "spacecraft"])
+@pytest.mark.parametrize("scenario", [pytest.param(ARM, id="arm"), pytest.param(
+    SPACECRAFT, id="spacecraft", marks=pytest.mark.slow)])  # slow: the default run's time
 @pytest.mark.parametrize("scale", [1.0, 1.5])
 def test_sampler_is_the_map_at_its_draws(scenario, scale):
     """sample_realizations == realization(box, z) at the z the sampler drew (rtol 1e-14),
