@@ -71,6 +71,9 @@ def test_blocked_draws_equal_draws_of_the_size_asked_for(monkeypatch):
     blocked = [sample_realizations(v, jax.random.key(9), n, SC, start=s) for v, n, s in cases]
     assert _sampling._block(0, 3) == _sampling.MIN_BLOCK and _sampling._block(0, 100) == 128
     assert _sampling._block(_sampling.MAX_INDEX - 3, 3) == 3
+    big = _sampling.MAX_BLOCK + 1  # a study's draw: the size asked for
+    assert _sampling._block(0, big) == big and _sampling._block(0, _sampling.MAX_BLOCK) == \
+        _sampling.MAX_BLOCK
     monkeypatch.setattr(_sampling, "_block", lambda start, num: num)
     for (v, n, s), b in zip(cases, blocked, strict=True):
         exact = sample_realizations(v, jax.random.key(9), n, SC, start=s)

@@ -246,15 +246,19 @@ def sample_realizations(uncertainty: Uncertainty, key: Array, num: int, scenario
     return rows if size == num else _head(rows, num)
 
 
-#: Eager draws are made in blocks of at least this many rows, rounded up to a power of
-#: two, and cut to the rows asked for: called eagerly, every operation compiles a program
-#: for its batch size (about a hundred programs, seconds, per new size), and rows do not
-#: depend on the batch they are drawn in (module docs), so a handful of sizes serve every
-#: call.  Under ``jit`` the rows asked for are drawn as they are.
+#: Eager draws of up to ``MAX_BLOCK`` rows are made in blocks of at least ``MIN_BLOCK``
+#: rows, rounded up to a power of two, and cut to the rows asked for: called eagerly, every
+#: operation compiles a program for its batch size (about a hundred programs, seconds, per
+#: new size), and rows do not depend on the batch they are drawn in (module docs), so a
+#: handful of sizes serve every call.  Larger draws (a study's), and draws under ``jit``,
+#: are made at the size asked for (no rows drawn in vain).
 MIN_BLOCK = 64
+MAX_BLOCK = 1024
 
 
 def _block(start: int, num: int) -> int:
+    if num > MAX_BLOCK:
+        return num
     size = max(MIN_BLOCK, 1 << (num - 1).bit_length())
     return size if start + size <= MAX_INDEX else num
 
