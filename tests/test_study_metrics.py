@@ -1,8 +1,5 @@
 """Streaming batched metrics vs an independent NumPy loop, divergence, gradients, sharding."""
 
-import os
-import subprocess
-import sys
 import textwrap
 
 import jax
@@ -10,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from chaos import MIN_SAMPLES, realization_arguments, reference_window
+from host_devices import run_on_host_devices
 from reference_numpy import PAPER_GAINS
 
 from vntsmc_jax import MetricsConfig, batch_metrics, get_scenario, study_loop, summarize
@@ -137,8 +135,4 @@ def test_sharded_equals_unsharded_on_two_host_devices():
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-14)
         print("OK")
     """)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1")
-    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         timeout=300)
-    assert res.returncode == 0 and "OK" in res.stdout, res.stderr[-3000:]
+    run_on_host_devices(code)

@@ -6,15 +6,13 @@ saturates, and why the straight-through surrogate is not the default), and
 ``(K, grad)`` shape is traced once whatever the points.
 """
 
-import os
-import subprocess
-import sys
 import textwrap
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from host_devices import run_on_host_devices
 from problems import small_arm_problem
 
 from tuning.evaluator import ProblemEvaluator
@@ -165,8 +163,4 @@ def test_evaluation_split_over_two_devices_is_bit_identical():
         assert one.objective(g)[0] == two.objective(g)[0]
         print("OK")
     """)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1")
-    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         timeout=300)
-    assert res.returncode == 0 and "OK" in res.stdout, res.stderr[-3000:]
+    run_on_host_devices(code)
