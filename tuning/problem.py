@@ -370,11 +370,11 @@ class TuningProblem:
         batch = self.validate if batch is None else batch
         B = jax.tree_util.tree_leaves(batch)[0].shape[0]
         c = min(self.chunk, B)
+        fwd = (self._fwd_split if self._fwd_split is not None and c % len(self.devices) == 0
+               else self._fwd)  # a chunk that splits evenly over the devices, or one device
         out = []
         for i in range(0, B, c):
             idx = np.arange(i, i + c) % B  # pad the last chunk by wrapping: fixed shapes
-            fwd = (self._fwd_split if self._fwd_split is not None
-                   and c % len(self.devices) == 0 else self._fwd)
             m = fwd(gains, take(batch, idx), which)
             keep = min(c, B - i)
             out.append(jax.tree_util.tree_map(lambda v, k=keep: np.asarray(v)[:k], m))
