@@ -11,7 +11,7 @@ import numpy as np
 
 from vntsmc_jax import failures
 
-__all__ = ["metric_row", "trajectories"]
+__all__ = ["metric_row", "rollouts", "trajectories"]
 
 
 def metric_row(name: str, objective: float, m, lost_error: float | None = None) -> dict:
@@ -35,8 +35,13 @@ def metric_row(name: str, objective: float, m, lost_error: float | None = None) 
     }
 
 
+def rollouts(loop, gains, batch):
+    """Recorded rollouts of every realization of ``batch`` under ``gains`` (traceable: the
+    body of :func:`trajectories`, for callers that batch it further)."""
+    return jax.vmap(lambda r: loop.rollout(gains, r.true_params, r.model_params, r.x0,
+                                           r.disturbance_params, r.measurement_params))(batch)
+
+
 def trajectories(loop, gains, batch):
     """Recorded trajectories of a batch (for bands); ``loop`` should decimate records."""
-    f = jax.jit(jax.vmap(lambda r: loop.rollout(gains, r.true_params, r.model_params, r.x0,
-                                                 r.disturbance_params, r.measurement_params)))
-    return f(batch)
+    return jax.jit(lambda b: rollouts(loop, gains, b))(batch)

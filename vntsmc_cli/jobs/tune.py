@@ -37,7 +37,7 @@ from tuning.run import (
     setup,
     widen,
 )
-from tuning.scores import trajectories
+from tuning.scores import rollouts, trajectories
 from vntsmc_jax import ScheduledGains, is_scheduled, program_key, save_gains, study_loop
 from vntsmc_jax.io import atomic_write_text, dumps
 from vntsmc_jax.uncertainty import nominal_realizations
@@ -554,10 +554,7 @@ def _with_nominal(nominal, batch):
 
 def _record_pair(loop, both, batch):
     """Recorded runs of ``batch`` under the two stacked gains ``both``, in one program."""
-    run = jax.vmap(lambda g: jax.vmap(lambda r: loop.rollout(
-        g, r.true_params, r.model_params, r.x0, r.disturbance_params,
-        r.measurement_params))(batch))
-    trj = jax.jit(run)(both)
+    trj = jax.jit(jax.vmap(lambda g: rollouts(loop, g, batch)))(both)
     return [jax.tree_util.tree_map(lambda x, i=i: x[i], trj) for i in range(2)]
 
 
