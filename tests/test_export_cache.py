@@ -34,25 +34,35 @@ def _problem(cache, **kw):
                          measurement_noise=unc.has_measurement_noise, export_cache=cache, **kw)
 
 
-def test_a_loaded_tuning_program_computes_the_traced_one_bit_for_bit(tmp_path):
+# The forward program (what the default searches, CMA-ES and random, call) in the default
+# run; the gradient program, three compiles of about 15 s each on 2 cores, with -m slow.
+@pytest.mark.parametrize("grad", [False, pytest.param(True, marks=pytest.mark.slow)])
+def test_a_loaded_tuning_program_computes_the_traced_one_bit_for_bit(tmp_path, grad):
     pb = _problem(tmp_path)
     ev = ProblemEvaluator(pb)
     pts = np.stack([ev.theta0, ev.theta0 + 0.05])
-    ev.compile(2, True)
-    assert ev._compiled[(2, True)].from_export_cache is False  # traced, then written
+    ev.compile(2, grad)
+    assert ev._compiled[(2, grad)].from_export_cache is False  # traced, then written
     assert len(list(tmp_path.glob("*.jaxexport"))) == 1
-    written = ev.value_and_grad(pts)
-    traced = ev._fns[True].lower(jax.ShapeDtypeStruct(pts.shape, jnp.float64),
+
+    def call(e):
+        return e.value_and_grad(pts) if grad else (e.losses(pts),)
+
+    written = call(ev)
+    traced = ev._fns[grad].lower(jax.ShapeDtypeStruct(pts.shape, jnp.float64),
                                  pb.train).compile()(jnp.asarray(pts), pb.train)
+    traced = traced if grad else (traced,)
     again = ProblemEvaluator(pb)  # a new evaluator: nothing in memory
-    again.compile(2, True)
-    assert again._compiled[(2, True)].from_export_cache is True
-    loaded = again.value_and_grad(pts)
+    again.compile(2, grad)
+    assert again._compiled[(2, grad)].from_export_cache is True
+    loaded = call(again)
     for a, b, c in zip(written, traced, loaded, strict=True):
         assert np.asarray(a).dtype == np.float64 and np.all(np.isfinite(a))
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
         np.testing.assert_array_equal(np.asarray(c), np.asarray(b))
-    assert np.any(np.asarray(loaded[1]) != 0)
+    assert np.any(np.asarray(loaded[-1]) != np.asarray(loaded[-1])[:1])  # points differ
+    if grad:
+        assert np.any(np.asarray(loaded[1]) != 0)
 
 
 def test_the_key_covers_the_problem():

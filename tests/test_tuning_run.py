@@ -2,7 +2,9 @@
 
 import json
 import re
+import shutil
 
+import jax
 import numpy as np
 import pytest
 
@@ -38,27 +40,32 @@ def test_resume_without_checkpoint_fails_before_any_simulation(tmp_path):
     assert not (tmp_path / "widened_raw.json").exists()
 
 
+#: The tiny job of this file's checks: constant gains, then a 2-knot schedule from them.
+TINY = dict(train=2, validate=2, test=2, stress=2, budget_evals=48, constant_share=0.5,
+            progress=False, figures=False, final_attack_evals=0,  # the attack: test_robust.py
+            schedule={"knots": 2, "variable": "time", "fields": ("lam",)}, form="both")
+
+
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("tune")
     cfg = out / "cfg.json"
-    cfg.write_text(json.dumps({"train_horizon": 0.05, "validate_horizon": 0.05,
+    cfg.write_text(json.dumps({"train_horizon": 0.04, "validate_horizon": 0.08,
                                "weights": {"settle_time": 0.0}}))
-    s = run_tuning(config=cfg, train=2, validate=2, test=2, stress=2, method="random,cmaes",
-                   budget_evals=40, out=out / "run", progress=False, figures=False,
-                   form="constant", final_attack_evals=0)  # the attack: tests/test_robust.py
+    s = run_tuning(config=cfg, out=out / "run", **TINY)
     return out / "run", s
 
 
 def test_tuned_gains_are_the_lowest_validation_methods(tiny_run):
     out, s = tiny_run
     rows = s["methods"]
-    assert set(rows) == {"random", "cmaes"}
+    assert set(rows) == {"constant:random", "schedule:cmaes"}
     best = min(rows, key=lambda k: rows[k]["validation"])
     assert s["best_method"] == best
     tuned = load_gains(out / "tuned_gains.json", n=2)
-    own = load_gains(out / f"gains_{best}.json", n=2)
-    for a, b in zip(tuned, own, strict=True):
+    own = load_gains(out / f"gains_{best.replace(':', '_')}.json", n=2)
+    assert type(tuned) is type(own)
+    for a, b in zip(jax.tree.leaves(tuned), jax.tree.leaves(own), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     for r in rows.values():
         for k in ("train", "validation", "test_objective", "stress_objective"):
@@ -73,7 +80,7 @@ def test_tuned_gains_are_the_lowest_validation_methods(tiny_run):
 def test_stress_set_is_more_spread_than_test(tiny_run):
     out, s = tiny_run
     assert s["config"]["stress_factor"] == 1.5
-    assert (out / "checkpoint_random.json").exists()
+    assert (out / "checkpoint_constant_random.json").exists()
 
 
 def test_a_finished_run_is_not_replaced_without_overwrite(tiny_run):
@@ -85,27 +92,19 @@ def test_a_finished_run_is_not_replaced_without_overwrite(tiny_run):
     assert snapshot(out) == before
 
 
-def test_the_default_budget_is_reproducible_and_both_forms_are_tuned(tmp_path):
-    """The same command and seed twice (the second with ``overwrite`` into the first's
-    folder): byte-identical gains files (an evaluation budget); constant gains, then a
-    schedule from them; failures and the horizon check reported."""
-    cfg = tmp_path / "cfg.json"
-    cfg.write_text(json.dumps({"train_horizon": 0.04, "validate_horizon": 0.08,
-                               "weights": {"settle_time": 0.0}}))
-    kw = dict(config=cfg, train=2, validate=2, test=2, stress=2, budget_evals=48,
-              constant_share=0.5, progress=False, figures=False, final_attack_evals=0,
-              schedule={"knots": 2, "variable": "time", "fields": ("lam",)}, form="both")
-    a = run_tuning(out=tmp_path / "a", **kw)
-    first = snapshot(tmp_path / "a")
-    with pytest.raises(FinishedRunError):
-        run_tuning(out=tmp_path / "a", **kw)
-    assert snapshot(tmp_path / "a") == first
-    run_tuning(out=tmp_path / "a", overwrite=True, **kw)
-    again = snapshot(tmp_path / "a")
+def test_the_default_budget_is_reproducible_and_both_forms_are_tuned(tiny_run, tmp_path):
+    """The same command and seed again, with ``overwrite`` into a copy of the finished
+    run's folder: byte-identical gains files (an evaluation budget); constant gains, then
+    a schedule from them; failures and the horizon check reported."""
+    first, a = tiny_run
+    again = tmp_path / "again"
+    shutil.copytree(first, again)
+    before = snapshot(again)
+    run_tuning(config=first.parent / "cfg.json", out=again, overwrite=True, **TINY)
+    after, ref = snapshot(again), snapshot(first)
     for f in ("tuned_gains.json", "constant_gains.json"):
-        assert again[f][0] == first[f][0], f  # the same bytes
-    assert again["summary.json"][1] > first["summary.json"][1]  # written again
-    assert set(a["methods"]) == {"constant:random", "schedule:cmaes"}
+        assert after[f][0] == ref[f][0], f  # the same bytes
+    assert after["summary.json"][1] > before["summary.json"][1]  # written again
     assert a["config"]["reproducible"] and a["config"]["budget_evals"] == 48
     assert a["config"]["constant_share"] == 0.5
     assert a["config"]["budget"]["constant"]["evals_per_method"] == 24
