@@ -15,7 +15,8 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 LONG_FIRST = ("test_tuning_run.py", "test_study_resume.py", "test_distributed.py",
               "test_bench_cli.py", "test_export_cache.py", "test_surrogate_gradients.py",
               "test_tuning_compare.py", "test_reproduce_cli.py", "test_reproduce_horizons.py",
-              "test_tuning_problem.py", "test_schedule.py", "test_study_metrics.py",
+              "test_tuning_problem.py", "test_two_host_devices.py", "test_schedule.py",
+              "test_study_metrics.py",
               "test_uncertainty_box.py", "test_user_plant_docs.py", "test_core_api.py",
               "test_reference_agreement.py")
 

@@ -290,7 +290,7 @@ def test_study_reads_a_scheduled_gains_file(tmp_path, sched_file):
 
     out = tmp_path / "study"
     rc = main(["study", "--gains", str(sched_file), "--realizations", "4", "--horizon", "0.05",
-               "--out", str(out)])
+               "--bands", "0", "--out", str(out)])  # the bands: test_study_input.py
     assert rc == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["controllers"]["sched"]["realizations"] == 4

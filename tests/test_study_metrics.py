@@ -1,13 +1,10 @@
 """Streaming batched metrics vs an independent NumPy loop, divergence, gradients, sharding."""
 
-import textwrap
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from chaos import MIN_SAMPLES, realization_arguments, reference_window
-from host_devices import run_on_host_devices
 from reference_numpy import PAPER_GAINS
 
 from vntsmc_jax import MetricsConfig, batch_metrics, get_scenario, study_loop, summarize
@@ -116,23 +113,5 @@ def test_gradient_matches_central_differences_and_no_recompile():
     assert len(traces) == 1  # new gains, same shapes: no retrace, no recompilation
 
 
-def test_sharded_equals_unsharded_on_two_host_devices():
-    code = textwrap.dedent("""
-        import jax, numpy as np
-        import vntsmc_jax as vj
-        assert len(jax.devices()) == 2
-        sc = vj.get_scenario("arm")
-        r = vj.sample_realizations(vj.default_uncertainty(sc), jax.random.key(0), 5, sc)
-        loop = vj.study_loop(sc, "AVNTSMC", horizon=0.05)
-        cfg = vj.MetricsConfig(settle_time=0.01)
-        f = jax.jit(lambda g, r: vj.batch_metrics(loop, g, r, cfg))
-        g = sc.gains["AVNTSMC"]
-        plain = f(g, r)
-        sharded, valid = vj.shard_batch(r)
-        assert len(sharded.x0.x1.sharding.device_set) == 2
-        out = vj.unpad(f(g, sharded), valid)
-        for a, b in zip(jax.tree.leaves(plain), jax.tree.leaves(out)):
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-14)
-        print("OK")
-    """)
-    run_on_host_devices(code)
+# The sharded batch against the plain one on two host devices: tests/test_two_host_devices.py
+# (one child process with the split evaluation of the tuning problem).

@@ -6,13 +6,11 @@ saturates, and why the straight-through surrogate is not the default), and
 ``(K, grad)`` shape is traced once whatever the points.
 """
 
-import textwrap
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from host_devices import run_on_host_devices
 from problems import small_arm_problem
 
 from tuning.evaluator import ProblemEvaluator
@@ -136,31 +134,4 @@ def test_default_gradient_is_exact_where_the_torque_saturates(saturated_problem)
     assert max(err) > 0.1
 
 
-def test_evaluation_split_over_two_devices_is_bit_identical():
-    """``TuningProblem(devices=...)`` runs each evaluation call's realizations on two host
-    devices (``shard_map``): every metric equals the one-device program's bit for bit, and
-    the objective is the same number."""
-    code = textwrap.dedent("""
-        import jax, jax.numpy as jnp, numpy as np
-        from tuning.objective import Weights
-        from tuning.parameterization import parameterize
-        from tuning.problem import TuningProblem
-        from vntsmc_jax import default_uncertainty, get_scenario, sample_realizations
-        assert len(jax.devices()) == 2
-        sc = get_scenario("arm")
-        g = sc.gains["AVNTSMC"]._replace(varsigma=jnp.full(2, 0.05))
-        unc = default_uncertainty(sc)
-        tr = sample_realizations(unc, jax.random.key(0), 2, sc)
-        va = sample_realizations(unc, jax.random.key(1), 4, sc)
-        kw = dict(weights=Weights(settle_time=0.01), train_horizon=0.04,
-                  validate_horizon=0.06)
-        one = TuningProblem(sc, parameterize(g), tr, va, **kw)
-        two = TuningProblem(sc, parameterize(g), tr, va, devices=jax.devices(), **kw)
-        assert two.devices == tuple(jax.devices()) and one.devices == ()
-        a, b = one.metrics(g), two.metrics(g)
-        for x, y in zip(a, b):
-            assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
-        assert one.objective(g)[0] == two.objective(g)[0]
-        print("OK")
-    """)
-    run_on_host_devices(code)
+# The evaluation split over two host devices: tests/test_two_host_devices.py.
