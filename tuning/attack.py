@@ -87,6 +87,10 @@ class Target(NamedTuple):
     horizon: float
     fixed: tuple = ()  # ((index, z), ...): coordinates held at a value whatever the search
     program: Any = None  # vntsmc_jax.program_key of the gains: the law and its schedule
+    #: ``forward(gains, realizations) -> Metrics`` of a batch on this loop and window, to
+    #: run the forward rows with (e.g. a tuning problem's compiled validation program,
+    #: :meth:`tuning.problem.TuningProblem.metrics`); ``None``: the target's own program
+    forward: Any = None
 
     def apply_fixed(self, z) -> np.ndarray:
         """``z`` (d,) or (B, d) with the fixed coordinates set (numpy)."""
@@ -97,13 +101,16 @@ class Target(NamedTuple):
 
 
 def attack_target(scenario, gains, box: UncertaintyBox, *, horizon: float | None = None,
-                  settle_time: float | None = None, fixed: dict | None = None) -> Target:
+                  settle_time: float | None = None, fixed: dict | None = None,
+                  forward=None) -> Target:
     """The :class:`Target` of ``gains``' law on ``scenario`` over ``box``.
 
     Defaults: the scenario's validation horizon and settle time
     (:func:`~tuning.defaults.tuning_defaults`: the arm 4 s and 0.5 s, the spacecraft 15 s
     and 3 s), the horizon and window on which a tuning run scores its stress set.
     ``fixed``: ``{coordinate name: z}`` held whatever the search (e.g. ``{"payload": 1.0}``).
+    ``forward``: :attr:`Target.forward` (the gradient methods still compile their own
+    value-and-gradient program).
 
     Raises:
         ValueError: a scenario without ``lost_error``, a box of another scenario, a
@@ -132,7 +139,7 @@ def attack_target(scenario, gains, box: UncertaintyBox, *, horizon: float | None
     loop = study_loop(scenario, gains, horizon=horizon, measurement_noise=noise)
     loop.check_inputs(gains, scenario.x0)
     return Target(box, loop, MetricsConfig(settle_time=settle), float(scenario.lost_error),
-                  horizon, tuple(sorted(held)), program_key(gains))
+                  horizon, tuple(sorted(held)), program_key(gains), forward)
 
 
 def badness(metrics, lost_error: float):
@@ -145,11 +152,16 @@ def badness(metrics, lost_error: float):
     return jnp.where(bad, jnp.asarray(DIVERGED_BADNESS, b.dtype), b), bad
 
 
-def _one(target: Target, gains, scale, z, checkpoint: bool = True, block: int | None = None):
+def _realization(target: Target, scale, z):
+    """The realization at ``z`` (d,), the fixed coordinates held (traceable)."""
     if target.fixed:
         idx = np.asarray([i for i, _ in target.fixed])
         z = z.at[idx].set(jnp.asarray([v for _, v in target.fixed], z.dtype))
-    r = realization(target.box, z, scale=scale)
+    return realization(target.box, z, scale=scale)
+
+
+def _one(target: Target, gains, scale, z, checkpoint: bool = True, block: int | None = None):
+    r = _realization(target, scale, z)
     m = run_metrics(target.loop, gains, r.true_params, r.model_params, r.x0,
                     r.disturbance_params, r.measurement_params, target.config, block=block,
                     checkpoint=checkpoint)
@@ -184,6 +196,18 @@ def _compiled(target: Target, which: str):
     return fn
 
 
+_MAPS: dict = {}  # the batched map z -> realizations of Target.forward, one per box family
+
+
+def _realizations(target: Target):
+    key = (target.box.family, target.fixed)
+    fn = _MAPS.get(key)
+    if fn is None:
+        fn = jax.jit(jax.vmap(lambda s, z: _realization(target, s, z), in_axes=(None, 0)))
+        _MAPS[key] = fn
+    return fn
+
+
 def _scale(target: Target):
     return jnp.asarray(target.box.scale, jnp.asarray(target.box.scenario.x0.x1).dtype)
 
@@ -191,6 +215,10 @@ def _scale(target: Target):
 def evaluate(target: Target, gains, z) -> tuple[np.ndarray, np.ndarray]:
     """Badness ``(B,)`` and diverged flags ``(B,)`` of a batch ``z`` (B, d), forward only."""
     z = target.box.check(z, batch=True)
+    if target.forward is not None:  # the realizations mapped here, run by that program
+        real = _realizations(target)(_scale(target), jnp.asarray(z))
+        b, bad = badness(target.forward(gains, real), target.lost_error)
+        return np.asarray(b), np.asarray(bad)
     fn = _compiled(target, "forward")
     b, bad = fn(gains, _scale(target), jnp.asarray(z))
     _RAN.add((fn, len(z)))

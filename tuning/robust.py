@@ -160,22 +160,28 @@ def attack_units(evals: float, *, attack_horizon: float, train_horizon: float,
 
 def attack_plants(scenario, gains, box, *, evals: float, plants: int, seed: int,
                   method: str = "gradient", horizon: float | None = None,
-                  settle_time: float | None = None) -> dict:
+                  settle_time: float | None = None, forward=None,
+                  chunk: int | None = None) -> dict:
     """``plants`` attacks on ``gains`` over ``box`` (``evals`` shared equally; attack ``j``
     has seed ``seed + j``): their worst plants, distinct ones only, worst first.
+
+    ``forward``: the forward rows' program (:attr:`tuning.attack.Target.forward`);
+    ``chunk``: the forward batch (:class:`~tuning.attack.AttackOptions`; default its own).
 
     Returns ``{"worst_badness", "failed", "evals", "seconds", "attacks": [...], "plants":
     [{"z", "badness", "failed", "diverged", "seed", "coordinates"}, ...]}``
     (``coordinates``: :func:`~vntsmc_jax.uncertainty.describe` of the coordinates that
     moved, ``|z| > 0.5``, at most 8, largest first).
     """
-    target = attack_target(scenario, gains, box, horizon=horizon, settle_time=settle_time)
+    target = attack_target(scenario, gains, box, horizon=horizon, settle_time=settle_time,
+                           forward=forward)
+    options = AttackOptions() if chunk is None else AttackOptions(chunk=int(chunk))
     each = float(evals) / int(plants)
     found, attacks = [], []
     t0 = time.perf_counter()
     for j in range(int(plants)):
         res = run_attack(target, gains, method, budget_evals=each, seed=int(seed) + j,
-                         options=AttackOptions())
+                         options=options)
         attacks.append({"seed": int(seed) + j, "badness": res.badness, "failed": res.failed,
                         "diverged": res.diverged, "evals": res.evals,
                         "seconds": res.seconds, "first_failure": res.first_failure})
@@ -203,12 +209,15 @@ def _moved(box, z, most: int = 8, above: float = 0.5) -> dict:
 
 def final_attack(scenario, gains, uncertainty, *, evals: float, seed: int,
                  scale: float = STRESS_FACTOR, horizon: float | None = None,
-                 settle_time: float | None = None, method: str = "gradient") -> dict:
+                 settle_time: float | None = None, method: str = "gradient",
+                 forward=None, chunk: int | None = None) -> dict:
     """A short attack on the gains a job ships (its own budget, not the search's): one
-    :func:`attack_plants` search of ``evals`` evaluations at ``scale``, seed ``seed``."""
+    :func:`attack_plants` search of ``evals`` evaluations at ``scale``, seed ``seed``
+    (``forward``, ``chunk``: as there)."""
     box = uncertainty_box(scenario, uncertainty, scale=scale)
     out = attack_plants(scenario, gains, box, evals=evals, plants=1, seed=seed, method=method,
-                        horizon=horizon, settle_time=settle_time)
+                        horizon=horizon, settle_time=settle_time, forward=forward,
+                        chunk=chunk)
     return {**out, "worst": out["plants"][0] if out["plants"] else None}
 
 

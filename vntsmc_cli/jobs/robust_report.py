@@ -73,11 +73,18 @@ def final_check(spec, job, gains) -> dict | None:
     from tuning.robust import final_attack
 
     pb, sc = job["problem"], job["scenario"]
+    # A random search's plants run through the problem's validation program (compiled by
+    # the search, same loop and window) in its chunks: the same uniform draws in the same
+    # order as the attack's own chunks of 16, and no program of its own to trace and
+    # compile.  The other methods keep their own programs and populations.
+    reuse = spec.final_attack_method == "random"
     return final_attack(sc, gains, job["uncertainty"], evals=spec.final_attack_evals,
                         method=spec.final_attack_method,
                         seed=spec.seed + FINAL_ATTACK_SEED_STEP, scale=spec.stress_factor,
                         horizon=pb.eval_loop.num_steps * sc.sampling_period,
-                        settle_time=float(pb.weights.settle_time))
+                        settle_time=float(pb.weights.settle_time),
+                        forward=(lambda g, r: pb.metrics(g, r, "validate")) if reuse else None,
+                        chunk=pb.chunk if reuse else None)
 
 
 def _coords(p: dict) -> str:
