@@ -232,7 +232,7 @@ def test_uncheckpointed_gradient_equals_the_checkpointed_one():
         assert g_ref[j] == pytest.approx((f[0] - f[1]) / (2 * h), rel=1e-5), name
 
 
-def test_forward_rows_through_a_tuning_problems_program_are_the_targets_own():
+def test_forward_rows_through_a_tuning_problems_program_are_the_targets_own(target):
     """``Target.forward`` (the tuning job's final attack: a random search's rows run by the
     problem's validation program, the same loop and window): the same badness and flags as
     the target's own program, whose map from ``z`` is fused into the loop."""
@@ -245,14 +245,12 @@ def test_forward_rows_through_a_tuning_problems_program_are_the_targets_own():
 
     unc = default_uncertainty(SC)
     real = sample_realizations(unc, jax.random.key(0), 2, SC)
-    pb = TuningProblem(SC, parameterize(FAILS), real, real, weights=Weights(settle_time=0.05),
-                       train_horizon=0.1, validate_horizon=0.1,
+    pb = TuningProblem(SC, parameterize(FAILS), real, real, weights=Weights(settle_time=0.5),
+                       train_horizon=1.0, validate_horizon=1.0,
                        measurement_noise=unc.has_measurement_noise)
-    own = attack_target(SC, FAILS, uncertainty_box(SC, scale=1.5), horizon=0.1,
-                        settle_time=0.05)
-    via = own._replace(forward=lambda g, r: pb.metrics(g, r, "validate"))
-    z = np.random.default_rng(0).uniform(-1.0, 1.0, (4, own.box.dim))
-    b0, d0 = evaluate(own, FAILS, z)
+    via = target._replace(forward=lambda g, r: pb.metrics(g, r, "validate"))
+    z = np.random.default_rng(0).uniform(-1.0, 1.0, (4, target.box.dim))
+    b0, d0 = evaluate(target, FAILS, z)
     b1, d1 = evaluate(via, FAILS, z)
     np.testing.assert_array_equal(d1, d0)
     np.testing.assert_allclose(b1, b0, rtol=1e-12, atol=0)
