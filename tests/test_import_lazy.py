@@ -52,30 +52,17 @@ def run_python(code: str, *, x64: bool | None = None, timeout: float = TIMEOUT,
     return proc.stdout.strip()
 
 
-def test_importing_starts_no_backend():
-    out = run_python("import vntsmc_jax, tuning\n"
-                     "from jax._src import xla_bridge\n"
-                     "print(xla_bridge.backends_are_initialized())")
-    assert out == "False"
-
-
-def test_importing_every_submodule_starts_no_backend():
-    out = run_python(BACKEND_UP + IMPORT_ALL + "print(backend_up())")
-    assert out == "False"
-
-
-def test_the_backend_check_sees_a_backend():
-    # The check above is not vacuous: one array starts the backend.
-    out = run_python(BACKEND_UP + "import jax.numpy as jnp\n"
-                     "before = backend_up()\njnp.zeros(2)\nprint(before, backend_up())")
-    assert out == "False True"
-
-
+# One fresh interpreter per precision (each start imports JAX: seconds on a loaded machine).
 @pytest.mark.parametrize("x64", [False, True])
-def test_importing_changes_no_precision_setting(x64):
-    out = run_python("import jax\nbefore = jax.config.jax_enable_x64\n" + IMPORT_ALL
-                     + "print(before, jax.config.jax_enable_x64)", x64=x64)
-    assert out == f"{x64} {x64}"
+def test_importing_starts_no_backend_and_changes_no_precision_setting(x64):
+    """Importing the packages, then every submodule of both: no backend started, the
+    precision setting unchanged.  The check is not vacuous: one array then starts the
+    backend."""
+    out = run_python("import jax\nbefore = jax.config.jax_enable_x64\n" + BACKEND_UP
+                     + "import vntsmc_jax, tuning\nprint(backend_up())\n" + IMPORT_ALL
+                     + "print(backend_up(), before, jax.config.jax_enable_x64)\n"
+                     + "import jax.numpy as jnp\njnp.zeros(2)\nprint(backend_up())", x64=x64)
+    assert out.splitlines() == ["False", f"False {x64} {x64}", "True"]
 
 
 def test_constants_follow_the_precision_of_their_first_use():
