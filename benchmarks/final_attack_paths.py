@@ -1,0 +1,91 @@
+"""The job's final attack by its two paths: the attack's own program, or the validation program.
+
+``vntsmc tune``'s final attack (``--final-attack-method random``, the default) runs its
+plants through the tuning problem's validation program, which the search compiled
+(``tuning.attack.Target.forward``), in that program's chunks of 64.  This replays each
+run's final attack both ways, with the run's seed, scale, budget, horizon and settle time,
+on its shipped gains: the attack's own program (the map from ``z`` fused into the loop, in
+chunks of 16) and the validation program.  The uniform draws are the same, in the same
+order; the table says whether the worst badness, the worst plant and the first failing
+evaluation agree, and each path's wall time (the own program's includes its compile, the
+validation program's is compiled by a first call on the test set before the clock starts,
+as in the job).
+
+    python benchmarks/final_attack_paths.py RUN [RUN ...]
+
+``RUN``: a finished ``vntsmc tune`` output folder of the arm or the spacecraft (its
+``summary.json`` and tuned gains).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from validation_targets import _schedule
+
+
+def replay(run: Path) -> dict:
+    """Both paths of ``run``'s final attack (module docs)."""
+    from tuning.robust import final_attack
+    from tuning.run import setup
+    from vntsmc_cli.jobs.robust_report import FINAL_ATTACK_SEED_STEP
+    from vntsmc_jax import load_gains
+
+    summary = json.loads((run / "summary.json").read_text())
+    cfg = summary["config"]
+    fa = summary.get("final_attack")
+    if not fa:
+        raise ValueError(f"{run}: no final attack in its summary")
+    sched = _schedule(cfg) if summary.get("best_form", "schedule") == "schedule" else None
+    job = setup(controller=cfg["controller"], train=cfg["train"], validate=cfg["validate"],
+                test=cfg["test"], stress=cfg["stress"], seed=cfg["seed"], plant=cfg["plant"],
+                stress_factor=cfg["stress_factor"], schedule=sched)
+    pb, sc = job["problem"], job["scenario"]
+    gains = load_gains(run / summary.get("best_gains_file", "tuned_gains.json"),
+                       n=sc.plant.n)
+    kw = dict(evals=float(fa["evals"]), method="random",
+              seed=int(cfg["seed"]) + FINAL_ATTACK_SEED_STEP, scale=float(fa["scale"]),
+              horizon=pb.eval_loop.num_steps * sc.sampling_period,
+              settle_time=float(pb.weights.settle_time))
+    pb.metrics(gains, job["splits"].test)  # compiled, as the search leaves it in the job
+    t = time.perf_counter()
+    own = final_attack(sc, gains, job["uncertainty"], **kw)
+    t_own = time.perf_counter() - t
+    t = time.perf_counter()
+    via = final_attack(sc, gains, job["uncertainty"], chunk=pb.chunk,
+                       forward=lambda g, r: pb.metrics(g, r, "validate"), **kw)
+    t_via = time.perf_counter() - t
+    same_plant = (own["plants"][0]["z"] == via["plants"][0]["z"]) if own["plants"] else None
+    return {"run": str(run), "seed": cfg["seed"], "shipped": fa["worst_badness"],
+            "own": own["worst_badness"], "validation": via["worst_badness"],
+            "identical": own["worst_badness"] == via["worst_badness"],
+            "same_plant": same_plant,
+            "first_failure": (own["attacks"][0]["first_failure"],
+                              via["attacks"][0]["first_failure"]),
+            "own_seconds": t_own, "validation_seconds": t_via}
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("runs", nargs="+", type=Path)
+    a = ap.parse_args(argv)
+    from vntsmc_cli._jax_setup import configure_jax
+
+    configure_jax()  # float64, as ``vntsmc tune`` runs
+    print("| run | seed | shipped worst badness | own program | validation program | "
+          "identical | same plant | first failure (own, validation) | seconds (own, "
+          "validation) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for run in a.runs:
+        r = replay(run)
+        print(f"| {r['run']} | {r['seed']} | {r['shipped']:.6g} | {r['own']:.17g} | "
+              f"{r['validation']:.17g} | {r['identical']} | {r['same_plant']} | "
+              f"{r['first_failure']} | {r['own_seconds']:.1f}, "
+              f"{r['validation_seconds']:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
