@@ -43,11 +43,14 @@ def test_a_bad_train_scale_is_refused_before_work(bad):
         setup(train=2, validate=2, test=2, stress=2, train_scale=bad)
 
 
-def test_horizon_check_before_is_the_training_loops_window(tmp_path):
-    """``horizon_check``'s ``before`` (from the evaluation loop's two windows) is the mean
-    tracking MSE of the training loop over ``[settle, T_train]``, computed directly."""
+def test_horizon_check_windows_are_the_metrics_of_the_two_loops(tmp_path):
+    """``horizon_check``'s ``before`` and ``after`` (both windows of one recorded run of the
+    evaluation loop) are the in-scan metrics' tracking MSE of the training loop over
+    ``[settle, T_train]`` and of the evaluation loop over ``[T_train, T_validate]``,
+    computed directly; the failed realizations are those ``failures`` names."""
     import json
 
+    from tuning.problem import TuningProblem
     from tuning.run import horizon_check
     from vntsmc_jax import failures
 
@@ -57,9 +60,15 @@ def test_horizon_check_before_is_the_training_loops_window(tmp_path):
     job = setup(config=cfg, train=2, validate=2, test=3, stress=2, seed=1)
     gains = job["g0"]._replace(varsigma=job["g0"].varsigma * 20)
     h = horizon_check(job, gains)
-    pb = job["problem"]
-    m = pb.metrics(gains, job["splits"].test, "train")  # the training loop, [0.01, 0.04]
-    ok = ~np.asarray(failures(m, pb.weights.lost_error).failed)
+    pb, test = job["problem"], job["splits"].test
+    m = pb.metrics(gains, test, "train")  # the training loop, [0.01, 0.04]
+    late = TuningProblem(job["scenario"], job["par"], pb.train, pb.validate,
+                         weights=pb.weights._replace(settle_time=0.04), train_horizon=0.04,
+                         validate_horizon=0.08, measurement_noise=pb.measurement_noise)
+    m_after = late.metrics(gains, test, "validate")  # the evaluation loop, [0.04, 0.08]
+    ok = ~np.asarray(failures(pb.metrics(gains, test), pb.weights.lost_error).failed)
     assert h["used"] == int(ok.sum()) >= 1
     np.testing.assert_allclose(h["before"], np.asarray(m.mse_settled)[ok].mean(0), rtol=1e-9)
+    np.testing.assert_allclose(h["after"], np.asarray(m_after.mse_settled)[ok].mean(0),
+                               rtol=1e-9)
     assert h["ratio"] == pytest.approx(np.asarray(h["after"]) / np.asarray(h["before"]))

@@ -31,12 +31,12 @@ import numpy as np
 
 from vntsmc_jax import (
     default_uncertainty,
-    failures,
     get_scenario,
     law_of,
     load_gains,
     load_uncertainty,
     metrics_window,
+    study_loop,
 )
 from vntsmc_jax.io import atomic_write_text, read_config
 from vntsmc_jax.uncertainty import scale_uncertainty, uncertainty_from_dict
@@ -49,7 +49,7 @@ from .methods import METHODS
 from .objective import Weights, metrics_config
 from .parameterization import parameterize, raw_from_json, raw_to_json, to_raw
 from .problem import GradientOptions, TuningProblem
-from .scores import metric_row
+from .scores import metric_row, trajectories
 from .splits import SPLIT_SIZES, STRESS_FACTOR, Splits, make_splits
 
 __all__ = ["AUTO_METHODS", "AUTO_SCHEDULE_METHODS", "DEFAULT_RISK", "SCHEDULE_SPAN",
@@ -445,7 +445,7 @@ def run_methods(job, methods, theta0, *, budget: float | None = None, seed: int,
     return rows, results
 
 
-def horizon_check(job, gains, which: str = "test") -> dict:
+def horizon_check(job, gains, which: str = "test", recorded=None) -> dict:
     """Tracking before and after the training horizon on the test set (or the split
     ``which``: ``"validate"`` for decisions).
 
@@ -454,11 +454,14 @@ def horizon_check(job, gains, which: str = "test") -> dict:
     ``ratio = after / before``: a controller tuned for the whole run keeps it near 1 or
     below (a time schedule that is constant after its last knot, say, is trained there).
 
-    Two runs of the evaluation loop (``T_validate``), whose first ``T_train`` seconds are
-    the training loop's samples: the one the test and stress sets are scored with (its
-    window ``[settle, T_validate]``: the same program) and one whose window starts at
-    ``T_train`` (``after``); ``before`` is the first window's sum of squared errors less
-    the second's, over its samples.  A realization that fails in either window is left out.
+    Both windows come from one recorded run of each realization of the set on the
+    evaluation loop (``T_validate``, every sample): ``recorded``, a
+    :class:`~vntsmc_jax.Trajectory` batch of the set's rows (its fields ``e`` (B, N, n) and
+    ``diverged`` (B,) are read; ``vntsmc tune`` passes its figures' run, which records the
+    whole test set), or recorded here (:func:`~tuning.scores.trajectories`).  The windows are the metrics' settled windows
+    (:func:`~vntsmc_jax.metrics_window`, the settle time and ``T_train``), and a
+    realization fails as :func:`~vntsmc_jax.failures` says: it diverged, or its error
+    after the settle time is not below ``lost_error``; it is left out.
     """
     pb, sc, splits = job["problem"], job["scenario"], job["splits"]
     dt = float(sc.sampling_period)
@@ -468,24 +471,27 @@ def horizon_check(job, gains, which: str = "test") -> dict:
            "settle_time": float(pb.weights.settle_time)}
     if not vh > th:
         return {**out, "before": None, "after": None, "ratio": None}
-    late = TuningProblem(sc, job["par"], splits.train, splits.validate,
-                         weights=pb.weights._replace(settle_time=th), train_horizon=th,
-                         validate_horizon=vh, measurement_noise=pb.measurement_noise,
-                         devices=pb.devices or None)
     batch = getattr(splits, which)
-    m_all = pb.metrics(gains, batch, "validate")  # [settle, T_validate]
-    m_after = late.metrics(gains, batch, "validate")  # [T_train, T_validate]
-    ok = ~np.asarray(failures(m_after, pb.weights.lost_error).failed)
-    ok &= ~np.asarray(failures(m_all, pb.weights.lost_error).failed)
+    if recorded is None:
+        loop = study_loop(sc, gains, horizon=vh, measurement_noise=pb.measurement_noise)
+        recorded = trajectories(loop, gains, batch)
+    N = pb.eval_loop.num_steps
+    e = np.asarray(recorded.e)
+    B = jax.tree_util.tree_leaves(batch)[0].shape[0]
+    if e.shape[:2] != (B, N):
+        raise ValueError(f"recorded: {B} runs of {N} samples expected, got {e.shape[:2]}")
+    k_settle = metrics_window(N, dt, None, metrics_config(pb.weights)).late_from
+    k_train = metrics_window(N, dt, None,
+                             metrics_config(pb.weights._replace(settle_time=th))).late_from
+    settled = e[:, k_settle:]
+    ok = ~np.asarray(recorded.diverged, bool) & np.isfinite(settled).all(axis=(1, 2))
+    if pb.weights.lost_error is not None:
+        with np.errstate(invalid="ignore"):
+            ok &= np.abs(settled).max(axis=(1, 2)) <= pb.weights.lost_error
     if not ok.any():
         return {**out, "before": None, "after": None, "ratio": None, "used": 0}
-    N = pb.eval_loop.num_steps
-    k_settle = metrics_window(N, dt, None, metrics_config(pb.weights)).late_from
-    k_train = metrics_window(N, dt, None, metrics_config(late.weights)).late_from
-    sum_all = np.asarray(m_all.mse_settled)[ok] * (N - k_settle)
-    sum_after = np.asarray(m_after.mse_settled)[ok] * (N - k_train)
-    before = ((sum_all - sum_after) / (k_train - k_settle)).mean(0)
-    after = np.asarray(m_after.mse_settled)[ok].mean(0)
+    before = (e[ok, k_settle:k_train] ** 2).mean(axis=1).mean(0)
+    after = (e[ok, k_train:] ** 2).mean(axis=1).mean(0)
     ratio = np.where(before > 0, after / np.where(before > 0, before, 1.0), np.inf)
     return {**out, "before": before.tolist(), "after": after.tolist(), "ratio": ratio.tolist(),
             "used": int(ok.sum())}

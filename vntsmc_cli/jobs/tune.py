@@ -20,9 +20,11 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from functools import partial
 from pathlib import Path
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from tuning.driver import COMPILE_EVENTS, GRAD_COST
 from tuning.parameterization import to_raw
@@ -286,17 +288,21 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
     tasks["widened start"] = ("presets", cached.score,
                               first["evaluator"].gains(theta_start[stages[0]]))
     if not interrupted:
-        tasks["horizon_check"] = ("horizon_check", horizon_check, best_job, best_gains)
         tasks["final_attack"] = ("final_attack", robust_report.final_check, spec, best_job,
                                  best_gains)
-    if draw:
+        # the recorded runs of the figures, the whole test set among them: the horizon
+        # check's two windows come from the tuned gains' run (drawn or not)
         tasks["figures"] = ("figures", *_figure_run(best_job, best_gains))
     # the longest first (two threads on two cores), the presets' order kept
     tasks = dict(sorted(tasks.items(), key=lambda kv: _FIRST.get(kv[1][0], len(_FIRST))))
     with phases("after_search"):
         done = _concurrently(phases, tasks)
     presets = {k: done[k] for k in tasks if tasks[k][0] == "presets"}
-    check, final = done.get("horizon_check"), done.get("final_attack")
+    final, check = done.get("final_attack"), None
+    if "figures" in done:
+        with phases("horizon_check"):
+            check = horizon_check(best_job, best_gains, "test",
+                                  recorded=_test_rows(done["figures"][1]))
     kind = first["par"].kind
     if draw:
         if progress:
@@ -502,10 +508,15 @@ def _file_label(name: str) -> str:
     return name.replace(":", "_")
 
 
+#: Test arms in the figures' bands (every 20th sample kept).
+BAND_ARMS = 32
+
+
 def _figure_run(job, tuned) -> tuple:
-    """The simulations behind the before/after figures, as ``(fn, *args)``: the nominal arm
-    and 32 test arms (every 20th sample kept for the bands) under the initial and the
-    tuned gains; ``fn(*args)`` returns the two recorded batches.
+    """The simulations behind the before/after figures and the horizon check, as
+    ``(fn, *args)``: the nominal arm and every test arm (the first :data:`BAND_ARMS` in the
+    bands) under the initial and the tuned gains, every sample recorded; ``fn(*args)``
+    returns the two recorded batches (row 0 the nominal arm, then the test set's rows).
 
     Few programs: the nominal arm joins the test arms' batch (its disturbance padded with
     zero-amplitude harmonics, its measurement noise zero: the same run), and the initial
@@ -516,9 +527,7 @@ def _figure_run(job, tuned) -> tuple:
     g0 = _as_schedule_of(job["g0"], tuned)
     vh = pb.eval_loop.num_steps * sc.sampling_period
     noise = job["uncertainty"].has_measurement_noise
-    B = jax.tree_util.tree_leaves(splits.test)[0].shape[0]
-    sub = take(splits.test, jnp.arange(min(B, 32)))
-    batch = _with_nominal(take(nominal_realizations(sc, 1), 0), sub)
+    batch = _with_nominal(take(nominal_realizations(sc, 1), 0), splits.test)
     loops = {key: study_loop(sc, g, horizon=vh, measurement_noise=noise)
              for key, g in ((program_key(g0), g0), (program_key(tuned), tuned))}
     if len(loops) == 1:
@@ -562,11 +571,17 @@ def _record_each(loop0, g0, loop1, g1, batch):
     return [trajectories(loop0, g0, batch), trajectories(loop1, g1, batch)]
 
 
+def _test_rows(trj):
+    """The test set's rows (row 0 is the nominal arm) of a recorded figures' batch: the
+    fields the horizon check reads, on the host."""
+    return SimpleNamespace(e=np.asarray(trj.e)[1:], diverged=np.asarray(trj.diverged)[1:])
+
+
 def _figure_parts(runs, every: int = 20):
     """``{name: trajectory}`` of the write_figures' arguments from the two recorded runs."""
     out = {}
     for trj, when in zip(runs, ("before", "after"), strict=True):
         out[f"nominal_{when}"] = jax.tree_util.tree_map(lambda x: x[0], trj)
         out[f"bands_{when}"] = (jax.device_get(trj.t[0, ::every]),
-                                jax.device_get(trj.e[1:, ::every]))
+                                jax.device_get(trj.e[1:1 + BAND_ARMS, ::every]))
     return out
