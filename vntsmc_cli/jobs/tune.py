@@ -114,7 +114,7 @@ class _Phases:
             return fn(*args)
 
 
-_FIRST = {"figures": 0, "final_attack": 1, "horizon_check": 2}
+_FIRST = {"figures": 0, "final_attack": 1}
 
 
 def _concurrently(phases: _Phases, tasks: dict) -> dict:
@@ -460,9 +460,10 @@ def _timings(phases: _Phases, results: dict, stage_of: dict, jobs: dict, wall: f
     and stress sets, the perturbation check), the training realization-steps simulated and
     their rate over search and validation seconds together.  Then the phases around the
     stages (setup, widening, presets, horizon check, final attack, figures; the presets,
-    the horizon check, the final attack and the figures' simulations run at once, in
+    the final attack and the figures' recorded runs run at once, in
     ``after_search_seconds`` of wall time, each phase's own seconds counted in its thread,
-    the figures' drawing after them), ``fixed_seconds`` (the wall
+    then the horizon check reads the tuned gains' recorded run and the figures are
+    drawn), ``fixed_seconds`` (the wall
     time outside the searches and their validations: everything a smaller budget does not
     shrink) and its ``fixed_share``; ``compile_seconds``: JAX's tracing, lowering and XLA
     compile time in each phase (``jax.monitoring`` events)."""
