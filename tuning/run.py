@@ -25,12 +25,14 @@ import math
 import time
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 
 import jax
 import numpy as np
 
 from vntsmc_jax import (
     default_uncertainty,
+    failures,
     get_scenario,
     law_of,
     load_gains,
@@ -458,7 +460,8 @@ def horizon_check(job, gains, which: str = "test", recorded=None) -> dict:
     evaluation loop (``T_validate``, every sample): ``recorded``, a
     :class:`~vntsmc_jax.Trajectory` batch of the set's rows (its fields ``e`` (B, N, n) and
     ``diverged`` (B,) are read; ``vntsmc tune`` passes its figures' run, which records the
-    whole test set), or recorded here (:func:`~tuning.scores.trajectories`).  The windows are the metrics' settled windows
+    whole test set), or recorded here (:func:`~tuning.scores.trajectories`).  The windows
+    are the metrics' settled windows
     (:func:`~vntsmc_jax.metrics_window`, the settle time and ``T_train``), and a
     realization fails as :func:`~vntsmc_jax.failures` says: it diverged, or its error
     after the settle time is not below ``lost_error``; it is left out.
@@ -483,11 +486,14 @@ def horizon_check(job, gains, which: str = "test", recorded=None) -> dict:
     k_settle = metrics_window(N, dt, None, metrics_config(pb.weights)).late_from
     k_train = metrics_window(N, dt, None,
                              metrics_config(pb.weights._replace(settle_time=th))).late_from
+    # failures() of the recorded run: its diverged flags, and max_error_settled (n,) per
+    # realization (a non-finite error stays non-finite: lost); a non-finite error is left
+    # out also without a lost_error
     settled = e[:, k_settle:]
-    ok = ~np.asarray(recorded.diverged, bool) & np.isfinite(settled).all(axis=(1, 2))
-    if pb.weights.lost_error is not None:
-        with np.errstate(invalid="ignore"):
-            ok &= np.abs(settled).max(axis=(1, 2)) <= pb.weights.lost_error
+    fl = failures(SimpleNamespace(diverged=np.asarray(recorded.diverged, bool),
+                                  max_error_settled=np.abs(settled).max(axis=1)),
+                  pb.weights.lost_error)
+    ok = ~np.asarray(fl.failed) & np.isfinite(settled).all(axis=(1, 2))
     if not ok.any():
         return {**out, "before": None, "after": None, "ratio": None, "used": 0}
     before = (e[ok, k_settle:k_train] ** 2).mean(axis=1).mean(0)
