@@ -3,10 +3,11 @@
 ``vntsmc tune``'s final attack (``--final-attack-method random``, the default) runs its
 plants through the tuning problem's validation program, which the search compiled
 (``tuning.attack.Target.forward``), in that program's chunks of 64.  This replays each
-run's final attack both ways, with the run's seed, scale, budget, horizon and settle time,
-on its shipped gains: the attack's own program (the map from ``z`` fused into the loop, in
-chunks of 16) and the validation program.  The uniform draws are the same, in the same
-order; the table says whether the worst badness, the worst plant and the first failing
+run's final attack on its shipped gains both ways, by the job's own call
+(``vntsmc_cli.jobs.robust_report.final_check`` with the run's seed, scale and budget):
+``reuse=False``, the attack's own program (the map from ``z`` fused into the loop, in
+chunks of 16), and ``reuse=True``, the validation program.  The uniform draws are the
+same, in the same order; the table says whether the worst badness, the worst plant and the first failing
 evaluation agree, and each path's wall time (the own program's includes its compile, the
 validation program's is compiled by a first call on the test set before the clock starts,
 as in the job).
@@ -29,34 +30,31 @@ from validation_targets import _schedule
 
 def replay(run: Path) -> dict:
     """Both paths of ``run``'s final attack (module docs)."""
-    from tuning.robust import final_attack
     from tuning.run import setup
-    from vntsmc_cli.jobs.robust_report import FINAL_ATTACK_SEED_STEP
+    from vntsmc_cli.jobs.robust_report import final_check
+    from vntsmc_cli.jobs.specs import TuneSpec
     from vntsmc_jax import load_gains
 
     summary = json.loads((run / "summary.json").read_text())
     cfg = summary["config"]
     fa = summary.get("final_attack")
-    if not fa:
-        raise ValueError(f"{run}: no final attack in its summary")
+    if not fa or fa["method"] != "random":
+        raise ValueError(f"{run}: no random final attack in its summary")
     sched = _schedule(cfg) if summary.get("best_form", "schedule") == "schedule" else None
     job = setup(controller=cfg["controller"], train=cfg["train"], validate=cfg["validate"],
                 test=cfg["test"], stress=cfg["stress"], seed=cfg["seed"], plant=cfg["plant"],
                 stress_factor=cfg["stress_factor"], schedule=sched)
-    pb, sc = job["problem"], job["scenario"]
     gains = load_gains(run / summary.get("best_gains_file", "tuned_gains.json"),
-                       n=sc.plant.n)
-    kw = dict(evals=float(fa["evals"]), method="random",
-              seed=int(cfg["seed"]) + FINAL_ATTACK_SEED_STEP, scale=float(fa["scale"]),
-              horizon=pb.eval_loop.num_steps * sc.sampling_period,
-              settle_time=float(pb.weights.settle_time))
-    pb.metrics(gains, job["splits"].test)  # compiled, as the search leaves it in the job
+                       n=job["scenario"].plant.n)
+    # the job's own call, with the run's seed, scale and budget
+    spec = TuneSpec(seed=int(cfg["seed"]), stress_factor=float(cfg["stress_factor"]),
+                    final_attack_evals=float(fa["evals"]), final_attack_method="random")
+    job["problem"].metrics(gains, job["splits"].test)  # compiled, as the search leaves it
     t = time.perf_counter()
-    own = final_attack(sc, gains, job["uncertainty"], **kw)
+    own = final_check(spec, job, gains, reuse=False)
     t_own = time.perf_counter() - t
     t = time.perf_counter()
-    via = final_attack(sc, gains, job["uncertainty"], chunk=pb.chunk,
-                       forward=lambda g, r: pb.metrics(g, r, "validate"), **kw)
+    via = final_check(spec, job, gains, reuse=True)
     t_via = time.perf_counter() - t
     same_plant = (own["plants"][0]["z"] == via["plants"][0]["z"]) if own["plants"] else None
     return {"run": str(run), "seed": cfg["seed"], "shipped": fa["worst_badness"],

@@ -66,8 +66,13 @@ def run_stage(spec, job, names, theta0, *, budget_evals, prefix, progress, log, 
                       extra=extra)
 
 
-def final_check(spec, job, gains) -> dict | None:
-    """The short attack on the shipped ``gains`` at the stress scale (None: turned off)."""
+def final_check(spec, job, gains, *, reuse: bool | None = None) -> dict | None:
+    """The short attack on the shipped ``gains`` at the stress scale (None: turned off).
+
+    ``reuse``: run the plants through the problem's validation program (default: for the
+    ``random`` method, the only one whose search does not depend on the forward batch;
+    ``False``: the attack's own program, as ``benchmarks/final_attack_paths.py`` compares).
+    """
     if not spec.final_attack_evals:
         return None
     from tuning.robust import final_attack
@@ -77,7 +82,10 @@ def final_check(spec, job, gains) -> dict | None:
     # the search, same loop and window) in its chunks: the same uniform draws in the same
     # order as the attack's own chunks of 16, and no program of its own to trace and
     # compile.  The other methods keep their own programs and populations.
-    reuse = spec.final_attack_method == "random"
+    if reuse is None:
+        reuse = spec.final_attack_method == "random"
+    elif reuse and spec.final_attack_method != "random":
+        raise ValueError("only the random final attack runs through the validation program")
     return final_attack(sc, gains, job["uncertainty"], evals=spec.final_attack_evals,
                         method=spec.final_attack_method,
                         seed=spec.seed + FINAL_ATTACK_SEED_STEP, scale=spec.stress_factor,
