@@ -7,10 +7,10 @@ run's final attack on its shipped gains both ways, by the job's own call
 (``vntsmc_cli.jobs.robust_report.final_check`` with the run's seed, scale and budget):
 ``reuse=False``, the attack's own program (the map from ``z`` fused into the loop, in
 chunks of 16), and ``reuse=True``, the validation program.  The uniform draws are the
-same, in the same order; the table says whether the worst badness, the worst plant and the first failing
-evaluation agree, and each path's wall time (the own program's includes its compile, the
-validation program's is compiled by a first call on the test set before the clock starts,
-as in the job).
+same, in the same order; the table says whether the worst badness, the worst plant and
+the first failing evaluation agree, and each path's wall time (the own program's includes
+its compile; the validation program is compiled by a first call on the test set before
+the clock starts, as in the job).
 
     python benchmarks/final_attack_paths.py RUN [RUN ...]
 
