@@ -126,6 +126,14 @@ def write_report(path, summary: dict, *, initial, tuned) -> None:
     Path(path).write_text("\n".join(lines))
 
 
+#: Fixed margins of the job's figures (figure fractions) instead of ``tight_layout``, whose
+#: measuring pass over every tick label took about as long as drawing the figure: the
+#: layouts are known in advance (a title, tick labels of known kinds).
+PROGRESS_MARGINS = dict(left=0.1, right=0.98, bottom=0.12, top=0.92)
+NOMINAL_MARGINS = dict(left=0.07, right=0.985, bottom=0.08, top=0.9, hspace=0.3, wspace=0.2)
+BANDS_MARGINS = dict(left=0.07, right=0.985, bottom=0.12, top=0.92, wspace=0.2)
+
+
 def plot_progress(path, histories: dict, *, title: str = "", ax=None, x: str = "seconds"):
     """Best validation objective against search seconds (or ``x="evaluations"``: candidates
     scored), one line per method.
@@ -176,7 +184,7 @@ def plot_progress(path, histories: dict, *, title: str = "", ax=None, x: str = "
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=9)
     if own:
-        fig.tight_layout()
+        fig.subplots_adjust(**PROGRESS_MARGINS)
         fig.savefig(path, dpi=120)
         plt.close(fig)
     return ax
@@ -215,7 +223,7 @@ def write_figures(out, *, nominal_before, nominal_after, bands, scenario,
             a.grid(alpha=0.3)
             a.legend(loc="upper right", fontsize=8)
     fig.suptitle("Nominal plant: initial gains vs tuned")
-    fig.tight_layout()
+    fig.subplots_adjust(**NOMINAL_MARGINS)
     fig.savefig(out / "nominal_before_after.png", dpi=120)
     plt.close(fig)
 
@@ -232,6 +240,6 @@ def write_figures(out, *, nominal_before, nominal_after, bands, scenario,
         axs[j].set_xlabel("t [s]")
         axs[j].grid(True, which="both", alpha=0.3)
         axs[j].legend(fontsize=8)
-    fig.tight_layout()
+    fig.subplots_adjust(**BANDS_MARGINS)
     fig.savefig(out / "test_bands.png", dpi=120)
     plt.close(fig)

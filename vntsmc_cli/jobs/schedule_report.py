@@ -119,7 +119,9 @@ def plot_schedules(gains: ScheduledGains, *, references: dict | None = None,
         ax.set_visible(False)
     fig.suptitle(title or f"gain schedules on {gains.schedule.variable} "
                           f"({len(gains.schedule.knots)} knots)")
-    fig.tight_layout()
+    # fixed margins, not tight_layout (vntsmc_cli.jobs.report.PROGRESS_MARGINS' note)
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.08 if rows > 1 else 0.14,
+                        top=0.9 if rows > 1 else 0.82, hspace=0.4, wspace=0.22)
     if path is not None:
         fig.savefig(Path(path), dpi=120)
         plt.close(fig)
