@@ -37,6 +37,48 @@ def test_train_scale_draws_the_training_set_from_the_inflated_model_only():
     assert np.all(d1 >= d0) and np.any(d1 > d0)
 
 
+def test_a_config_train_uncertainty_draws_the_training_set_from_that_model_only(tmp_path):
+    """The config's ``train_uncertainty`` (here the shipped screen's: the stress model's
+    initial-state spreads, the rest the arm's default) is the training set's model; the
+    other sets keep ``uncertainty``; ``train_scale`` then scales it."""
+    import json
+
+    from tuning.run import load_config, uncertainty_of
+    from vntsmc_jax.uncertainty import uncertainty_from_dict
+
+    sc = get_scenario("arm")
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "benchmarks" / "configs" / "train_x0_stress.json"
+    table = json.loads(path.read_text())["train_uncertainty"]
+    tu = uncertainty_from_dict(table, sc)
+    d = default_uncertainty(sc)
+    assert tu._replace(x1_spread=d.x1_spread, x2_spread=d.x2_spread) == d
+    assert np.allclose(tu.x1_spread, scale_uncertainty(d, 1.5).x1_spread)
+    assert uncertainty_of(load_config(path), sc, "train_uncertainty") == tu
+    kw = dict(train=3, validate=2, test=2, stress=2, seed=4)
+    base, other = setup(**kw)["splits"], setup(config=path, **kw)["splits"]
+    for which in ("validate", "test", "stress"):
+        assert _equal(getattr(base, which), getattr(other, which)), which
+    key = jax.random.fold_in(jax.random.key(4), 1)
+    assert _equal(other.train, sample_realizations(tu, key, 3, sc))
+    # the same draws, their initial states pushed outward, the plants unchanged
+    assert _equal(other.train.true_params, base.train.true_params)
+    assert np.allclose(np.asarray(other.train.x0.x1) - np.asarray(sc.x0.x1),
+                       1.5 * (np.asarray(base.train.x0.x1) - np.asarray(sc.x0.x1)))
+    both = setup(config=path, train_scale=1.25, **kw)["splits"]
+    assert _equal(both.train, sample_realizations(scale_uncertainty(tu, 1.25), key, 3, sc))
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"train_uncertainty": 3}))
+    with pytest.raises(ValueError, match="'train_uncertainty' must be a file name"):
+        load_config(bad)
+    noisy = tmp_path / "noisy.json"
+    noisy.write_text(json.dumps({"train_uncertainty": {
+        **table, "measurement_noise": {"x1_std": [1e-3, 1e-3]}}}))
+    with pytest.raises(ValueError, match="must have measurement noise where"):
+        setup(config=noisy, **kw)
+
+
 @pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf"), "wide"])
 def test_a_bad_train_scale_is_refused_before_work(bad):
     with pytest.raises(ValueError, match="train_scale must be a finite number > 0"):

@@ -96,7 +96,7 @@ AUTO_SCHEDULE_METHODS = ("cmaes",)
 SCHEDULE_SPAN = 0.5
 
 _TOP = {"train_horizon", "validate_horizon", "weights", "gradient", "methods", "uncertainty",
-        "free", "continuation"}
+        "train_uncertainty", "free", "continuation"}
 _SECTIONS = {"weights": Weights, "gradient": GradientOptions}
 
 
@@ -107,12 +107,13 @@ def load_config(path) -> dict:
     cfg = read_config(path)
     if not isinstance(cfg, dict):
         raise ValueError(f"{path}: the config must be an object")
-    if "uncertainty" in cfg:
-        u = cfg["uncertainty"]
-        if isinstance(u, str):
-            cfg["uncertainty"] = str((Path(path).parent / u).resolve())
-        elif not isinstance(u, dict):
-            raise ValueError(f"{path}: 'uncertainty' must be a file name or a table/object")
+    for key in ("uncertainty", "train_uncertainty"):
+        if key in cfg:
+            u = cfg[key]
+            if isinstance(u, str):
+                cfg[key] = str((Path(path).parent / u).resolve())
+            elif not isinstance(u, dict):
+                raise ValueError(f"{path}: {key!r} must be a file name or a table/object")
     bad = set(cfg) - _TOP
     if bad:
         raise ValueError(f"{path}: unknown config keys {sorted(bad)}; allowed {sorted(_TOP)}")
@@ -162,9 +163,13 @@ def default_horizons(scenario, cfg: dict | None = None) -> tuple[float, float, f
             float(st))
 
 
-def uncertainty_of(cfg: dict, scenario):
-    """The config's uncertainty model (file, inline table or the scenario default)."""
-    u = cfg.get("uncertainty")
+def uncertainty_of(cfg: dict, scenario, key: str = "uncertainty"):
+    """The config's uncertainty model (file, inline table or the scenario default);
+    ``key="train_uncertainty"``: the training set's, where the config gives one (else
+    ``None``)."""
+    u = cfg.get(key)
+    if u is None and key != "uncertainty":
+        return None
     if u is None:
         return default_uncertainty(scenario)
     if isinstance(u, str):
@@ -279,7 +284,10 @@ def setup(*, config=None, controller="avntsmc", init="paper", train=SPLIT_SIZES.
 
     ``train_scale``: draw the training set from the uncertainty model with every spread
     times this factor (the same draws pushed outward: common random numbers); validation,
-    test and stress are drawn as documented whatever it is.
+    test and stress are drawn as documented whatever it is.  A config's
+    ``train_uncertainty`` (a file or a table, as ``uncertainty``) is the training set's
+    model instead (``train_scale`` then scales it); validation, test and stress keep
+    ``uncertainty``.
     ``name(option)``: how errors name an option (:func:`check_inputs`).
     ``candidate_devices``: spread each forward query's candidates over these devices
     (:class:`~tuning.evaluator.ProblemEvaluator`; ``None``: one device), and each
@@ -312,11 +320,16 @@ def setup(*, config=None, controller="avntsmc", init="paper", train=SPLIT_SIZES.
                              f"{th:g} s], got {span}")
         schedule = {**schedule, "span": float(span)}
     par = parameterize(g0, free=cfg.get("free"), schedule=schedule, horizon=th)
+    train_unc = uncertainty_of(cfg, sc, "train_uncertainty")
+    if train_unc is not None and train_unc.has_measurement_noise != unc.has_measurement_noise:
+        raise ValueError("the config's train_uncertainty must have measurement noise where "
+                         "its uncertainty has it, and only there (one measurement stage)")
+    if float(train_scale) != 1.0:
+        train_unc = scale_uncertainty(unc if train_unc is None else train_unc,
+                                      float(train_scale))
     splits = make_splits(unc, sc, seed=seed, train=train, validate=validate, test=test,
                          stress=stress, stress_factor=stress_factor,
-                         train_uncertainty=None if float(train_scale) == 1.0
-                         else scale_uncertainty(unc, float(train_scale)),
-                         global_train=distributed)
+                         train_uncertainty=train_unc, global_train=distributed)
     pb = TuningProblem(sc, par, splits.train, splits.validate, weights=weights,
                        gradient=gopts, measurement_noise=unc.has_measurement_noise,
                        train_horizon=th, validate_horizon=vh, devices=candidate_devices)
