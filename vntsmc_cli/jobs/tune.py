@@ -339,6 +339,7 @@ def run_tuning(spec: TuneSpec | None = None, /, **fields) -> dict:
         "config": {"plant": plant, "controller": controller, "train": train,
                    "validate": validate, "test": test, "stress": stress, "seed": seed,
                    "stress_factor": stress_factor, "train_scale": spec.train_scale,
+                   "tuning_config": first["cfg"] or None,
                    "form": form,
                    "methods": list(rows), "budget": budgets,
                    **({"constant_share": shares["constant"]} if form == "both" else {}),
