@@ -17,10 +17,11 @@ and prints:
   fail them too;
 * for those plants, the first run's gains on them from the scenario's initial state, and
   with the controller's model set to the true plant, and their initial states' offsets;
-* for those plants (mechanical plants, ``x2 = x1'``), the largest torque the reference
-  itself needs after the settle time, ``|G⁻¹ (x1d'' - f2(x1d, x1d'))|`` on the true plant,
-  against the saturation: a plant whose reference needs more than the limit cannot be
-  tracked by any controller; one that needs less can.
+* for those plants, where ``x2 = x1'`` (``f1(x1, x2) = x2``: the arm), the largest input
+  the reference itself needs after the settle time, ``|G⁻¹ (x1d'' - f2(x1d, x1d'))|`` on
+  the true plant, against the saturation: a plant whose reference needs more than the
+  limit cannot be tracked by any controller; for one that needs less, the limit does not
+  rule it out.
 
     python benchmarks/stress_rate.py RUN [RUN ...] [--draws 1024] [--seed 1000]
 
@@ -61,6 +62,17 @@ def _job(run: Path):
                 test=cfg["test"], stress=cfg["stress"], seed=cfg["seed"], plant=cfg["plant"],
                 stress_factor=cfg["stress_factor"], schedule=sched)
     return cfg, summary, job
+
+
+def _x2_is_rate(scenario) -> bool:
+    """Whether ``f1(x1, x2) = x2`` (checked at the initial state and a second point), so that
+    the reference's own ``x1d'`` is its ``x2``."""
+    import numpy as np
+
+    x1, x2 = np.asarray(scenario.x0.x1, float), np.asarray(scenario.x0.x2, float)
+    f1 = scenario.plant.f1
+    return all(np.allclose(np.asarray(f1(scenario.true_params, a, b)), b, rtol=0, atol=1e-12)
+               for a, b in ((x1, x2), (x1 + 0.3, x2 - 0.7)))
 
 
 def _feedforward(scenario, real, settle: float, horizon: float):
@@ -126,7 +138,8 @@ def main(argv=None) -> None:
                      "p_zero_of_64": (1 - k / a.draws) ** 64,
                      "stress_set_failed": summary["methods"][summary["best_method"]].get(
                          "stress_failed")})
-    print(f"{a.draws} draws of the stress model (scale {first[1]:g}), key fold_in(key({a.seed}), 4)\n")
+    print(f"{a.draws} draws of the stress model (scale {first[1]:g}), "
+          f"key fold_in(key({a.seed}), 4)\n")
     print("| run | seed | failed | rate | 95 % interval | P(0 of 64) at that rate | "
           "the run's own stress set: failed of 64 |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
@@ -177,10 +190,11 @@ def main(argv=None) -> None:
             print(f"  {name}: {np.round(np.asarray(v), 3).tolist()}")
         settle = pb.config.settle_time
         horizon = pb.eval_loop.num_steps * sc.sampling_period
-        ff = np.asarray(_feedforward(sc, sub, settle, horizon))
-        common["feedforward_max"] = ff.tolist()
-        print(f"  largest torque the reference needs on [{settle:g}, {horizon:g}] s, per DOF "
-              f"(the limit: {sc.saturation}): {np.round(ff, 1).tolist()}")
+        if _x2_is_rate(sc):
+            ff = np.asarray(_feedforward(sc, sub, settle, horizon))
+            common["feedforward_max"] = ff.tolist()
+            print(f"  largest input the reference needs on [{settle:g}, {horizon:g}] s, per "
+                  f"DOF (the limit: {sc.saturation}): {np.round(ff, 1).tolist()}")
     if a.json is not None:
         a.json.write_text(json.dumps({"runs": rows, "common": common}, indent=1))
 
