@@ -68,6 +68,11 @@ def test_a_config_train_uncertainty_draws_the_training_set_from_that_model_only(
                        1.5 * (np.asarray(base.train.x0.x1) - np.asarray(sc.x0.x1)))
     both = setup(config=path, train_scale=1.25, **kw)["splits"]
     assert _equal(both.train, sample_realizations(scale_uncertainty(tu, 1.25), key, 3, sc))
+    from vntsmc_cli.jobs.report import training_model
+
+    assert training_model({"train_scale": 1.0,
+                           "tuning_config": load_config(path)}) == (
+        "the config's train_uncertainty")
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"train_uncertainty": 3}))
     with pytest.raises(ValueError, match="'train_uncertainty' must be a file name"):

@@ -67,15 +67,34 @@ def _fmt(v):
     return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
 
 
+def training_model(config: dict) -> str:
+    """Where a run's training draws came from, when not from its uncertainty model as it is
+    (``""``): the tuning config's ``train_uncertainty`` and/or ``train_scale``.
+
+    >>> training_model({"train_scale": 1.0, "tuning_config": None})
+    ''
+    >>> training_model({"train_scale": 1.25, "tuning_config": {"train_uncertainty": {}}})
+    "the config's train_uncertainty, every spread x1.25"
+    """
+    model = ("the config's train_uncertainty"
+             if "train_uncertainty" in (config.get("tuning_config") or {}) else "")
+    scale = config.get("train_scale", 1.0)
+    if scale not in (None, 1.0):
+        model = f"{model or 'the uncertainty model'}, every spread x{scale:g}"
+    return model
+
+
 def write_report(path, summary: dict, *, initial, tuned) -> None:
     """Write ``report.md`` of a tuning run from its ``summary.json`` content."""
     from vntsmc_jax import gains_to_dict
 
     c = summary["config"]
     gi, gt = gains_to_dict(initial), gains_to_dict(tuned)
+    drawn = training_model(c)
+    drawn = f", drawn from {drawn}" if drawn else ""
     lines = ["# Gain tuning report", "",
              f"Plant {c['plant']}, controller {c['controller']}; {c['train']} training "
-             f"realizations ({c['train_horizon']:g} s), {c['validate']} validation, "
+             f"realizations ({c['train_horizon']:g} s{drawn}), {c['validate']} validation, "
              f"{c['test']} test and {c['stress']} stress realizations (every spread x"
              f"{c['stress_factor']:g}), {c['validate_horizon']:g} s; seed {c['seed']}. Methods "
              f"{', '.join(c['methods'])}; {_budget_text(c)} (compilation excluded, reported). "
