@@ -21,31 +21,22 @@ the clock starts, as in the job).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
-from validation_targets import _schedule
+from validation_targets import run_job
 
 
 def replay(run: Path) -> dict:
     """Both paths of ``run``'s final attack (module docs)."""
-    from tuning.run import setup
     from vntsmc_cli.jobs.robust_report import final_check
     from vntsmc_cli.jobs.specs import TuneSpec
-    from vntsmc_jax import load_gains
 
-    summary = json.loads((run / "summary.json").read_text())
+    summary, job, gains = run_job(run)
     cfg = summary["config"]
     fa = summary.get("final_attack")
     if not fa or fa["method"] != "random":
         raise ValueError(f"{run}: no random final attack in its summary")
-    sched = _schedule(cfg) if summary.get("best_form", "schedule") == "schedule" else None
-    job = setup(controller=cfg["controller"], train=cfg["train"], validate=cfg["validate"],
-                test=cfg["test"], stress=cfg["stress"], seed=cfg["seed"], plant=cfg["plant"],
-                stress_factor=cfg["stress_factor"], schedule=sched)
-    gains = load_gains(run / summary.get("best_gains_file", "tuned_gains.json"),
-                       n=job["scenario"].plant.n)
     # the job's own call, with the run's seed, scale and budget
     spec = TuneSpec(seed=int(cfg["seed"]), stress_factor=float(cfg["stress_factor"]),
                     final_attack_evals=float(fa["evals"]), final_attack_method="random")

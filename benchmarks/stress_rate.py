@@ -36,7 +36,7 @@ import json
 import math
 from pathlib import Path
 
-from validation_targets import _schedule
+from validation_targets import run_job
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -52,16 +52,13 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return max(0.0, mid - half), min(1.0, mid + half)
 
 
-def _job(run: Path):
-    from tuning.run import setup
+def _failed(pb, gains, real):
+    """Failed flags (B,) of ``gains`` on the realizations ``real`` (the problem's window)."""
+    import numpy as np
 
-    cfg = json.loads((run / "summary.json").read_text())["config"]
-    summary = json.loads((run / "summary.json").read_text())
-    sched = _schedule(cfg) if summary.get("best_form", "schedule") == "schedule" else None
-    job = setup(controller=cfg["controller"], train=cfg["train"], validate=cfg["validate"],
-                test=cfg["test"], stress=cfg["stress"], seed=cfg["seed"], plant=cfg["plant"],
-                stress_factor=cfg["stress_factor"], schedule=sched)
-    return cfg, summary, job
+    from vntsmc_jax import failures
+
+    return np.asarray(failures(pb.metrics(gains, real), pb.weights.lost_error).failed)
 
 
 def _x2_is_rate(scenario) -> bool:
@@ -110,27 +107,24 @@ def main(argv=None) -> None:
     import numpy as np
 
     from tuning.problem import take
-    from vntsmc_jax import failures, load_gains, sample_realizations
+    from vntsmc_jax import load_gains, sample_realizations
     from vntsmc_jax.uncertainty import scale_uncertainty
 
-    rows, failed, jobs, shipped = [], {}, {}, {}
-    draws = first = None
+    rows, failed = [], {}
+    draws = first = lead = None
     for run in a.runs:
-        cfg, summary, job = _job(run)
+        summary, job, gains = run_job(run)
+        cfg = summary["config"]
         sc, pb = job["scenario"], job["problem"]
         key = (cfg["plant"], cfg["stress_factor"])
         if first is None:
-            first = key
+            first, lead = key, (job, gains)
             unc = scale_uncertainty(job["uncertainty"], cfg["stress_factor"])
             draws = sample_realizations(unc, jax.random.fold_in(jax.random.key(a.seed), 4),
                                         a.draws, sc)
         elif key != first:
             raise SystemExit(f"{run}: plant and stress factor {key} differ from {first}")
-        gains = load_gains(run / summary.get("best_gains_file", "tuned_gains.json"),
-                           n=sc.plant.n)
-        f = np.asarray(failures(pb.metrics(gains, draws), pb.weights.lost_error).failed)
-        failed[run], shipped[run] = f, gains
-        jobs[run] = (cfg, job)
+        failed[run] = f = _failed(pb, gains, draws)
         k = int(f.sum())
         lo, hi = wilson(k, a.draws)
         rows.append({"run": str(run), "seed": cfg["seed"], "failed": k, "draws": a.draws,
@@ -154,7 +148,7 @@ def main(argv=None) -> None:
     idx = np.nonzero(every)[0]
     common = {"rows": idx.tolist()}
     if idx.size:
-        cfg, job = jobs[a.runs[0]]
+        job, g0 = lead
         sc, pb = job["scenario"], job["problem"]
         sub = take(draws, idx)
         params = jax.tree_util.tree_map(lambda v: np.asarray(v).tolist(), sub.true_params)
@@ -169,18 +163,17 @@ def main(argv=None) -> None:
                 others[f"{run}: constant gains"] = load_gains(path, n=sc.plant.n)
         common["others_failed"] = {}
         for name, g in others.items():
-            fo = np.asarray(failures(pb.metrics(g, sub), pb.weights.lost_error).failed)
+            fo = _failed(pb, g, sub)
             common["others_failed"][name] = fo.tolist()
             print(f"  {name}: fails {int(fo.sum())} of {idx.size}")
         import jax.numpy as jnp
 
-        g0 = shipped[a.runs[0]]
         x0 = sub.x0._replace(x1=jnp.broadcast_to(sc.x0.x1, sub.x0.x1.shape),
                              x2=jnp.broadcast_to(sc.x0.x2, sub.x0.x2.shape))
         for what, variant in (("the scenario's initial state", sub._replace(x0=x0)),
                               ("the controller's model = the true plant",
                                sub._replace(model_params=sub.true_params))):
-            fv = np.asarray(failures(pb.metrics(g0, variant), pb.weights.lost_error).failed)
+            fv = _failed(pb, g0, variant)
             common[what] = fv.tolist()
             print(f"  {a.runs[0]}'s gains, {what}: fails {int(fv.sum())} of {idx.size}")
         x0_off = {"x1(0) - nominal": (np.asarray(sub.x0.x1) - np.asarray(sc.x0.x1)).tolist(),

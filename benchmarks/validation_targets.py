@@ -35,22 +35,33 @@ def _schedule(cfg: dict) -> dict | None:
             "span": float(s["knots"][-1])}
 
 
-def rescore(run: Path) -> dict:
-    """The targets of ``run``'s tuned gains on its validation set (module docs)."""
-    from tuning.run import horizon_check, score, setup
+def run_job(run: Path) -> tuple[dict, dict, object]:
+    """``(summary, job, gains)`` of a finished ``vntsmc tune`` run ``run``: its summary, its
+    job rebuilt by :func:`tuning.run.setup` from the summary's config (the same seed, sizes
+    and schedule: the same realizations; the default objective and horizons) and its
+    shipped gains.  Raises ValueError if the gains' form does not match the summary."""
+    from tuning.run import setup
     from vntsmc_jax import is_scheduled, load_gains
 
     summary = json.loads((run / "summary.json").read_text())
     cfg = summary["config"]
-    gains_path = run / summary.get("best_gains_file", "tuned_gains.json")
     sched = _schedule(cfg) if summary.get("best_form", "schedule") == "schedule" else None
     job = setup(controller=cfg["controller"], train=cfg["train"], validate=cfg["validate"],
                 test=cfg["test"], stress=cfg["stress"], seed=cfg["seed"], plant=cfg["plant"],
                 stress_factor=cfg["stress_factor"], schedule=sched)
-    sc_n = job["scenario"].plant.n
-    gains = load_gains(gains_path, n=sc_n)
+    gains = load_gains(run / summary.get("best_gains_file", "tuned_gains.json"),
+                       n=job["scenario"].plant.n)
     if is_scheduled(gains) != (sched is not None):
         raise ValueError(f"{run}: the tuned gains' form does not match its summary")
+    return summary, job, gains
+
+
+def rescore(run: Path) -> dict:
+    """The targets of ``run``'s tuned gains on its validation set (module docs)."""
+    from tuning.run import horizon_check, score
+
+    summary, job, gains = run_job(run)
+    cfg = summary["config"]
     row = score(job["problem"], gains, job["splits"], sets=("validate",))["validate"]
     check = horizon_check(job, gains, "validate")
     ratio = check.get("ratio")
