@@ -42,13 +42,13 @@ def test_a_config_train_uncertainty_draws_the_training_set_from_that_model_only(
     initial-state spreads, the rest the arm's default) is the training set's model; the
     other sets keep ``uncertainty``; ``train_scale`` then scales it."""
     import json
+    from pathlib import Path
 
     from tuning.run import load_config, uncertainty_of
+    from vntsmc_cli.jobs.report import training_model
     from vntsmc_jax.uncertainty import uncertainty_from_dict
 
     sc = get_scenario("arm")
-    from pathlib import Path
-
     path = Path(__file__).parents[1] / "benchmarks" / "configs" / "train_x0_stress.json"
     table = json.loads(path.read_text())["train_uncertainty"]
     tu = uncertainty_from_dict(table, sc)
@@ -68,8 +68,6 @@ def test_a_config_train_uncertainty_draws_the_training_set_from_that_model_only(
                        1.5 * (np.asarray(base.train.x0.x1) - np.asarray(sc.x0.x1)))
     both = setup(config=path, train_scale=1.25, **kw)["splits"]
     assert _equal(both.train, sample_realizations(scale_uncertainty(tu, 1.25), key, 3, sc))
-    from vntsmc_cli.jobs.report import training_model
-
     assert training_model({"train_scale": 1.0,
                            "tuning_config": load_config(path)}) == (
         "the config's train_uncertainty")
